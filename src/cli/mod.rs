@@ -1,0 +1,131 @@
+//! Command-line interface: the clap definitions of every subcommand and the
+//! one dispatch point [`Command::run`]. `main.rs` only parses [`Cli`], calls
+//! `run` and turns the result into an exit code with [`exit_code`].
+//!
+//! Adding a subcommand: write `src/cli/<name>.rs` with a `#[derive(Args)]`
+//! struct and a `run(&Args) -> anyhow::Result<()>`, add a variant to
+//! [`Command`] and one arm to [`Command::run`].
+//!
+//! Exit codes: 0 success; 2 bad input or usage (a [`BadInput`] anywhere in
+//! the error chain; clap's own usage errors exit 2 as well); 1 anything else
+//! (for example a failed write to stdout).
+
+pub mod eval;
+pub mod model_cmd;
+
+use std::fmt;
+use std::path::Path;
+
+use clap::{Parser, Subcommand};
+
+use crate::model::Model;
+use crate::model::robot_file::load_model;
+
+/// `torqueloop`: real-time robot control-loop daemon and tools.
+#[derive(Debug, Parser)]
+#[command(name = "torqueloop", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print a summary of a robot file (.urdf or robot .toml).
+    Model(model_cmd::ModelArgs),
+    /// Evaluate dynamics and kinematics for JSON-lines states read from stdin.
+    Eval(eval::EvalArgs),
+}
+
+impl Command {
+    /// Runs the subcommand.
+    pub fn run(&self) -> anyhow::Result<()> {
+        match self {
+            Command::Model(args) => model_cmd::run(args),
+            Command::Eval(args) => eval::run(args),
+        }
+    }
+}
+
+/// Exit code for bad input or usage.
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit code for any other failure.
+pub const EXIT_FAILURE: u8 = 1;
+
+/// Marks an error as the user's fault (bad file, bad flag, bad input line):
+/// the process exits with [`EXIT_BAD_INPUT`]. The message is the whole
+/// explanation; wrap it in `anyhow::Error::new` to return it.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl fmt::Display for BadInput {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// `Err` of a [`BadInput`] with `message`.
+pub fn bad_input<T>(message: impl Into<String>) -> anyhow::Result<T> {
+    Err(anyhow::Error::new(BadInput(message.into())))
+}
+
+/// Process exit code for an error returned by [`Command::run`].
+pub fn exit_code(err: &anyhow::Error) -> u8 {
+    if err.chain().any(|e| e.is::<BadInput>()) {
+        EXIT_BAD_INPUT
+    } else {
+        EXIT_FAILURE
+    }
+}
+
+/// Loads a robot file for a command; a loader error (it names the file, the
+/// line and the field) is bad input.
+pub fn load_model_arg(path: &Path) -> anyhow::Result<Model> {
+    load_model(path).or_else(|e| bad_input(format!("cannot load model: {e}")))
+}
+
+/// Value parser for `X,Y,Z` vectors of finite numbers (e.g. `--gravity`).
+pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!("expected three comma-separated numbers X,Y,Z, got {} value(s)", parts.len()));
+    }
+    let mut v = [0.0; 3];
+    for (slot, p) in v.iter_mut().zip(&parts) {
+        let x: f64 = p.parse().map_err(|_| format!("`{p}` is not a number"))?;
+        if !x.is_finite() {
+            return Err(format!("`{p}` is not finite"));
+        }
+        *slot = x;
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vec3_parser_accepts_numbers_and_names_the_bad_part() {
+        assert_eq!(parse_vec3("0, -9.81,0"), Ok([0.0, -9.81, 0.0]));
+        assert!(parse_vec3("1,2").unwrap_err().contains("three"));
+        assert!(parse_vec3("1,x,2").unwrap_err().contains("`x`"));
+        assert!(parse_vec3("1,inf,2").unwrap_err().contains("not finite"));
+    }
+
+    #[test]
+    fn bad_input_maps_to_exit_2_even_under_context() {
+        let e = bad_input::<()>("nope").unwrap_err().context("while doing x");
+        assert_eq!(exit_code(&e), EXIT_BAD_INPUT);
+        assert_eq!(exit_code(&anyhow::anyhow!("io")), EXIT_FAILURE);
+    }
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+}

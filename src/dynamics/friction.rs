@@ -1,0 +1,48 @@
+//! Joint friction torque from the model's parameters, kept apart from the
+//! rigid-body algorithms so that the plant and the controller each choose
+//! whether (and how) to include it.
+
+use crate::model::Model;
+
+/// Friction torque `τ_f = f_c · sgn_ε(q̇) + b · q̇` per joint into `out` (the
+/// torque a motor must add to overcome friction; the plant subtracts it).
+/// `smoothing` = ε > 0 replaces `sgn` by `tanh(q̇/ε)`, which has no jump at
+/// q̇ = 0 and so does not chatter under explicit integration; ε = 0 gives the
+/// discontinuous classic model with `sgn(0) = 0`.
+pub fn friction_torque(model: &Model, qd: &[f64], smoothing: f64, out: &mut [f64]) {
+    for ((j, &v), o) in model.joints.iter().zip(qd).zip(out.iter_mut()) {
+        let f = &j.friction;
+        let s = if smoothing > 0.0 {
+            (v / smoothing).tanh()
+        } else if v > 0.0 {
+            1.0
+        } else if v < 0.0 {
+            -1.0
+        } else {
+            0.0
+        };
+        *o = f.coulomb * s + f.viscous * v;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::test_models;
+
+    #[test]
+    fn viscous_plus_coulomb() {
+        let mut m = test_models::planar2r();
+        m.joints[0].friction.viscous = 0.5;
+        m.joints[0].friction.coulomb = 0.2;
+        let mut out = [0.0; 2];
+        friction_torque(&m, &[2.0, -1.0], 0.0, &mut out);
+        assert_eq!(out, [0.2 + 1.0, 0.0]);
+        friction_torque(&m, &[-2.0, 0.0], 0.0, &mut out);
+        assert_eq!(out, [-1.2, 0.0]);
+        friction_torque(&m, &[0.0, 0.0], 1e-3, &mut out);
+        assert_eq!(out, [0.0, 0.0]);
+        friction_torque(&m, &[1e-3, 0.0], 1e-3, &mut out);
+        assert!((out[0] - (0.2 * 1f64.tanh() + 0.5e-3)).abs() < 1e-15);
+    }
+}

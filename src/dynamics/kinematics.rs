@@ -1,0 +1,169 @@
+//! Forward kinematics, frame Jacobians and the classical acceleration bias
+//! `J̇ q̇` (Featherstone ch. 4; Siciliano et al. §3.1).
+
+use nalgebra::{Vector3, Vector6};
+
+use super::spatial::{Motion, Se3};
+use super::{Data, JointKind};
+use crate::model::Model;
+
+/// Axes in which a frame Jacobian is expressed (always at the frame origin).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReferenceFrame {
+    /// World-aligned axes at the frame origin (Pinocchio's
+    /// `LOCAL_WORLD_ALIGNED`): `[v; ω] = J q̇` in world coordinates.
+    LocalWorldAligned,
+    /// The frame's own axes.
+    Local,
+}
+
+/// Joint and frame placements at `q`: fills `li_m_i`, `o_m_i` and `o_m_f`
+/// (`X_world_k = X_world_parent · placement_k · joint_k(q_k)`).
+pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
+    let n = model.dof();
+    assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    for i in 0..n {
+        let j = &data.joints[i];
+        let li = j.transform(q[i]);
+        data.li_m_i[i] = li;
+        data.o_m_i[i] = match j.parent {
+            Some(p) => data.o_m_i[p].compose(&li),
+            None => li,
+        };
+    }
+    for (k, (parent, placement)) in data.frames.iter().enumerate() {
+        data.o_m_f[k] = match parent {
+            Some(p) => data.o_m_i[*p].compose(placement),
+            None => *placement,
+        };
+    }
+}
+
+/// World pose of `frame` as computed by the last [`forward_kinematics`].
+pub fn frame_pose(data: &Data, frame: usize) -> Se3 {
+    data.o_m_f[frame]
+}
+
+/// Frame Jacobian (6×n, linear rows first) at the origin of `frame`, written
+/// to `data.jacobian` (also runs [`forward_kinematics`]). Column k of a
+/// revolute ancestor is `[a_k × (p_f − p_k); a_k]`, of a prismatic one
+/// `[a_k; 0]` (Siciliano et al. (3.30)); non-ancestors give zero columns.
+pub fn frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: usize, rf: ReferenceFrame) {
+    forward_kinematics(model, data, q);
+    data.jacobian.fill(0.0);
+    let of = data.o_m_f[frame];
+    let mut next = data.frames[frame].0;
+    while let Some(k) = next {
+        let jc = &data.joints[k];
+        let ok = &data.o_m_i[k];
+        let a = ok.rot * jc.axis;
+        let (lin, ang) = match jc.kind {
+            JointKind::Revolute => (a.cross(&(of.trans - ok.trans)), a),
+            JointKind::Prismatic => (a, Vector3::zeros()),
+        };
+        let (lin, ang) = match rf {
+            ReferenceFrame::LocalWorldAligned => (lin, ang),
+            ReferenceFrame::Local => (of.rot.tr_mul(&lin), of.rot.tr_mul(&ang)),
+        };
+        let mut col = data.jacobian.column_mut(k);
+        col.fixed_rows_mut::<3>(0).copy_from(&lin);
+        col.fixed_rows_mut::<3>(3).copy_from(&ang);
+        next = jc.parent;
+    }
+}
+
+/// Classical acceleration `[p̈; ω̇]` of the origin of `frame` in world axes at
+/// joint accelerations `qdd` (without gravity); with `qdd = 0` this is the
+/// Jacobian bias `J̇ q̇` (Siciliano et al. (3.98)). Computed from the spatial
+/// velocity and acceleration of the frame (Featherstone (2.40)): the
+/// classical linear acceleration is `a_v + ω × v`. Runs
+/// [`forward_kinematics`] and fills `data.v`, `data.a`.
+pub fn frame_classical_acceleration(
+    model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    qd: &[f64],
+    qdd: Option<&[f64]>,
+    frame: usize,
+) -> Vector6<f64> {
+    forward_kinematics(model, data, q);
+    for i in 0..model.dof() {
+        let jc = data.joints[i];
+        let li = &data.li_m_i[i];
+        let vj = jc.s() * qd[i];
+        let (vp, ap) = match jc.parent {
+            Some(p) => (li.act_inv_motion(&data.v[p]), li.act_inv_motion(&data.a[p])),
+            None => (Motion::ZERO, Motion::ZERO),
+        };
+        let v = vp + vj;
+        let mut a = ap + v.cross(&vj);
+        if let Some(qdd) = qdd {
+            a = a + jc.s() * qdd[i];
+        }
+        data.v[i] = v;
+        data.a[i] = a;
+    }
+    let (parent, placement) = data.frames[frame];
+    let Some(p) = parent else {
+        return Vector6::zeros();
+    };
+    let v = placement.act_inv_motion(&data.v[p]);
+    let a = placement.act_inv_motion(&data.a[p]);
+    let lin = a.lin + v.ang.cross(&v.lin);
+    let r = &data.o_m_f[frame].rot;
+    let (lin, ang) = (r * lin, r * a.ang);
+    Vector6::new(lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::test_models;
+
+    #[test]
+    fn planar_fk_matches_closed_form() {
+        let m = test_models::planar2r();
+        let mut d = Data::new(&m);
+        let q = [0.3, -0.8];
+        forward_kinematics(&m, &mut d, &q);
+        let tip = frame_pose(&d, m.ee_frame).trans;
+        let x = 0.5 * q[0].cos() + 0.5 * (q[0] + q[1]).cos();
+        let y = 0.5 * q[0].sin() + 0.5 * (q[0] + q[1]).sin();
+        assert!((tip - Vector3::new(x, y, 0.0)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn jacobian_is_fk_derivative_on_a_tree() {
+        let m = test_models::tree();
+        let mut d = Data::new(&m);
+        let q: Vec<f64> = (0..m.dof()).map(|i| 0.3 * i as f64 - 0.4).collect();
+        frame_jacobian(&m, &mut d, &q, m.ee_frame, ReferenceFrame::LocalWorldAligned);
+        let j = d.jacobian.clone();
+        let r0 = d.o_m_f[m.ee_frame].rot;
+        let h = 1e-6;
+        for k in 0..m.dof() {
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[k] += h;
+            qm[k] -= h;
+            forward_kinematics(&m, &mut d, &qp);
+            let fp = d.o_m_f[m.ee_frame];
+            forward_kinematics(&m, &mut d, &qm);
+            let fm = d.o_m_f[m.ee_frame];
+            let dp = (fp.trans - fm.trans) / (2.0 * h);
+            let dr = (fp.rot - fm.rot) / (2.0 * h) * r0.transpose();
+            let w = Vector3::new(dr[(2, 1)], dr[(0, 2)], dr[(1, 0)]);
+            for r in 0..3 {
+                assert!((j[(r, k)] - dp[r]).abs() < 1e-8, "lin {r},{k}");
+                assert!((j[(r + 3, k)] - w[r]).abs() < 1e-7, "ang {r},{k}");
+            }
+        }
+        // local = rotated world-aligned
+        frame_jacobian(&m, &mut d, &q, m.ee_frame, ReferenceFrame::Local);
+        let rot = d.o_m_f[m.ee_frame].rot;
+        for k in 0..m.dof() {
+            let lin = rot * d.jacobian.fixed_view::<3, 1>(0, k);
+            assert!((lin - j.fixed_view::<3, 1>(0, k)).norm() < 1e-14);
+        }
+    }
+}

@@ -1,0 +1,324 @@
+//! Rigid-body dynamics on `(&Model, &mut Data)`, spatial-vector formulation
+//! (Featherstone, *Rigid Body Dynamics Algorithms*), in local joint frames as
+//! Pinocchio does it.
+//!
+//! [`Data`] is preallocated once per model and thread; every algorithm here
+//! writes into it and never allocates, so the functions can run inside a
+//! real-time loop (a test with a counting allocator checks this).
+//!
+//! Sign conventions match the shared reference data:
+//! `τ = M(q) q̈ + C(q, q̇) q̇ + g(q)`; gravity enters as a base acceleration
+//! `a₀ = −g` (Featherstone §5.3, "Craig's trick"); Jacobians are 6×n with the
+//! linear rows first.
+
+pub mod aba;
+pub mod crba;
+pub mod friction;
+pub mod ik;
+pub mod kinematics;
+pub mod opspace;
+pub mod rnea;
+pub mod spatial;
+
+use nalgebra::{DMatrix, DVector, Matrix6, Vector3, Vector6};
+
+use crate::model::{Body, JointKind, Model};
+use spatial::{Force, Motion, Se3};
+
+pub use aba::aba;
+pub use crba::{crba, factorize_mass_matrix, solve_mass_matrix};
+pub use friction::friction_torque;
+pub use kinematics::{
+    ReferenceFrame, forward_kinematics, frame_classical_acceleration, frame_jacobian, frame_pose,
+};
+pub use opspace::{OpSpaceBlock, manipulability, operational_space, operational_space_inertia};
+pub use rnea::{coriolis, gravity, rnea};
+
+/// Per-thread workspace of the dynamics algorithms, sized for one [`Model`].
+///
+/// Fields are public so that callers can read results without copies; the
+/// algorithm that last wrote a field is named in its doc.
+#[derive(Clone, Debug)]
+pub struct Data {
+    /// The model's joints, converted once.
+    pub joints: Vec<JointCache>,
+    /// The model's frames: parent joint and placement.
+    pub frames: Vec<(Option<usize>, Se3)>,
+    /// Joint placement relative to its parent at the current `q`
+    /// (`placement · joint(q)`).
+    pub li_m_i: Vec<Se3>,
+    /// World pose of every joint frame ([`forward_kinematics`]).
+    pub o_m_i: Vec<Se3>,
+    /// World pose of every named frame ([`forward_kinematics`]).
+    pub o_m_f: Vec<Se3>,
+    /// Spatial velocity of every body in its joint frame.
+    pub v: Vec<Motion>,
+    /// Spatial acceleration of every body in its joint frame.
+    pub a: Vec<Motion>,
+    /// Spatial force transmitted by every joint, joint frame (RNEA).
+    pub f: Vec<Force>,
+    /// Composite rigid-body inertias (CRBA).
+    pub ycrb: Vec<Body>,
+    /// Articulated-body inertias (ABA).
+    pub ia: Vec<Matrix6<f64>>,
+    /// Articulated bias forces (ABA).
+    pub pa: Vec<Vector6<f64>>,
+    /// `U = I^A S` (ABA).
+    pub u_vec: Vec<Vector6<f64>>,
+    /// `D = Sᵀ U` (ABA).
+    pub d_inv: Vec<f64>,
+    /// `u = τ − Sᵀ p^A` (ABA).
+    pub u: Vec<f64>,
+    /// Velocity-product accelerations `c = v × S q̇` (ABA).
+    pub c: Vec<Motion>,
+    /// Joint torques ([`rnea`]).
+    pub tau: DVector<f64>,
+    /// Gravity torques `g(q)` ([`gravity`]).
+    pub g: DVector<f64>,
+    /// Coriolis/centrifugal torques `C(q, q̇) q̇` ([`coriolis`]).
+    pub cqd: DVector<f64>,
+    /// Joint accelerations ([`aba`]).
+    pub ddq: DVector<f64>,
+    /// Joint-space mass matrix, full symmetric ([`crba`]).
+    pub mass_matrix: DMatrix<f64>,
+    /// `LᵀDL` factor of the mass matrix exploiting branch-induced sparsity
+    /// ([`factorize_mass_matrix`]): unit `L` strictly below the diagonal,
+    /// `D` on the diagonal.
+    pub mass_factor: DMatrix<f64>,
+    /// Frame Jacobian, 6×n, linear rows first ([`frame_jacobian`]).
+    pub jacobian: DMatrix<f64>,
+    /// Scratch n×6: `M⁻¹ Jᵀ` (operational space).
+    pub minv_jt: DMatrix<f64>,
+    /// Operational-space inertia `Λ`; for a linear block only the top-left
+    /// block is meaningful ([`operational_space_inertia`]).
+    pub lambda: Matrix6<f64>,
+    /// Dynamically consistent inverse `J̄ = M⁻¹ Jᵀ Λ`, n×6 ([`operational_space`]).
+    pub jbar: DMatrix<f64>,
+    /// Cartesian Coriolis/centrifugal force `μ` ([`operational_space`]).
+    pub mu: Vector6<f64>,
+    /// Cartesian gravity force `p = J̄ᵀ g` ([`operational_space`]).
+    pub p: Vector6<f64>,
+    /// Scratch n-vectors.
+    pub tmp: DVector<f64>,
+    pub tmp2: DVector<f64>,
+    pub tmp3: DVector<f64>,
+}
+
+impl Data {
+    /// Allocates a workspace for `model`.
+    pub fn new(model: &Model) -> Self {
+        let n = model.dof();
+        let nf = model.frames.len();
+        Self {
+            joints: model
+                .joints
+                .iter()
+                .map(|j| JointCache {
+                    parent: j.parent,
+                    kind: j.kind,
+                    axis: j.axis,
+                    placement: Se3::from_isometry(&j.placement),
+                })
+                .collect(),
+            frames: model
+                .frames
+                .iter()
+                .map(|f| (f.parent, Se3::from_isometry(&f.placement)))
+                .collect(),
+            li_m_i: vec![Se3::IDENTITY; n],
+            o_m_i: vec![Se3::IDENTITY; n],
+            o_m_f: vec![Se3::IDENTITY; nf],
+            v: vec![Motion::ZERO; n],
+            a: vec![Motion::ZERO; n],
+            f: vec![Force::ZERO; n],
+            ycrb: vec![Body::zero(); n],
+            ia: vec![Matrix6::zeros(); n],
+            pa: vec![Vector6::zeros(); n],
+            u_vec: vec![Vector6::zeros(); n],
+            d_inv: vec![0.0; n],
+            u: vec![0.0; n],
+            c: vec![Motion::ZERO; n],
+            tau: DVector::zeros(n),
+            g: DVector::zeros(n),
+            cqd: DVector::zeros(n),
+            ddq: DVector::zeros(n),
+            mass_matrix: DMatrix::zeros(n, n),
+            mass_factor: DMatrix::zeros(n, n),
+            jacobian: DMatrix::zeros(6, n),
+            minv_jt: DMatrix::zeros(n, 6),
+            lambda: Matrix6::zeros(),
+            jbar: DMatrix::zeros(n, 6),
+            mu: Vector6::zeros(),
+            p: Vector6::zeros(),
+            tmp: DVector::zeros(n),
+            tmp2: DVector::zeros(n),
+            tmp3: DVector::zeros(n),
+        }
+    }
+}
+
+/// Motion subspace `S` of a 1-DOF joint, joint frame (Featherstone Table 4.1):
+/// `[0; a]` for revolute, `[a; 0]` for prismatic.
+#[inline(always)]
+pub(crate) fn subspace(kind: JointKind, axis: &Vector3<f64>) -> Motion {
+    match kind {
+        JointKind::Revolute => Motion::new(Vector3::zeros(), *axis),
+        JointKind::Prismatic => Motion::new(*axis, Vector3::zeros()),
+    }
+}
+
+/// `Sᵀ f` for a 1-DOF joint.
+#[inline(always)]
+pub(crate) fn subspace_dot(kind: JointKind, axis: &Vector3<f64>, f: &Force) -> f64 {
+    match kind {
+        JointKind::Revolute => axis.dot(&f.ang),
+        JointKind::Prismatic => axis.dot(&f.lin),
+    }
+}
+
+/// Joint placement at coordinate `q`: `placement · joint(q)`.
+#[inline(always)]
+pub(crate) fn joint_transform(placement: &Se3, kind: JointKind, axis: &Vector3<f64>, q: f64) -> Se3 {
+    match kind {
+        JointKind::Revolute => Se3 {
+            rot: placement.rot * spatial::axis_angle(axis, q),
+            trans: placement.trans,
+        },
+        JointKind::Prismatic => Se3 {
+            rot: placement.rot,
+            trans: placement.trans + placement.rot * (axis * q),
+        },
+    }
+}
+
+/// Kinetic and potential energy `(½ q̇ᵀ M q̇, −Σ mᵢ g·cᵢ)` (potential zero at
+/// the world origin), the quantity of the energy-balance test dE/dt = q̇ᵀτ.
+/// Uses [`crba`] (writes `mass_matrix`) and [`forward_kinematics`].
+pub fn energy(model: &Model, data: &mut Data, q: &[f64], qd: &[f64]) -> (f64, f64) {
+    crba(model, data, q);
+    let mut kinetic = 0.0;
+    for i in 0..model.dof() {
+        for j in 0..model.dof() {
+            kinetic += 0.5 * qd[i] * data.mass_matrix[(i, j)] * qd[j];
+        }
+    }
+    forward_kinematics(model, data, q);
+    let mut potential = 0.0;
+    for (i, b) in model.bodies.iter().enumerate() {
+        let c = data.o_m_i[i].transform_point(&b.com);
+        potential -= b.mass * model.gravity.dot(&c);
+    }
+    (kinetic, potential)
+}
+
+/// A moving joint as the algorithms read it: compact, and with the
+/// placement already converted to a rotation matrix (done once in
+/// [`Data::new`]).
+#[derive(Clone, Copy, Debug)]
+pub struct JointCache {
+    pub parent: Option<usize>,
+    pub kind: JointKind,
+    pub axis: Vector3<f64>,
+    pub placement: Se3,
+}
+
+impl JointCache {
+    /// `placement · joint(q)`.
+    #[inline(always)]
+    pub fn transform(&self, q: f64) -> Se3 {
+        joint_transform(&self.placement, self.kind, &self.axis, q)
+    }
+
+    /// Motion subspace `S`.
+    #[inline(always)]
+    pub fn s(&self) -> Motion {
+        subspace(self.kind, &self.axis)
+    }
+
+    /// `Sᵀ f`.
+    #[inline(always)]
+    pub fn s_dot(&self, f: &Force) -> f64 {
+        subspace_dot(self.kind, &self.axis, f)
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod test_models {
+    //! Small hand-built models for unit tests of this room.
+    use crate::model::{Body, Frame, Joint, JointKind, JointLimits, Model, ModelBuilder};
+    use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+
+    /// Craig's planar RR arm (l = 0.5 m, m = 1 kg slender bars, gravity −y).
+    pub fn planar2r() -> Model {
+        let mut b = ModelBuilder::new("test", "planar2r");
+        let bar = Body {
+            mass: 1.0,
+            com: Vector3::new(0.25, 0.0, 0.0),
+            inertia_com: Matrix3::from_diagonal(&Vector3::new(0.0, 1.0 / 48.0, 1.0 / 48.0)),
+        };
+        for (k, x) in [0.0, 0.5].into_iter().enumerate() {
+            b.add_joint(
+                Joint {
+                    name: format!("joint{}", k + 1),
+                    kind: JointKind::Revolute,
+                    parent: k.checked_sub(1),
+                    placement: Isometry3::translation(x, 0.0, 0.0),
+                    axis: Vector3::z(),
+                    limits: JointLimits::default(),
+                    friction: Default::default(),
+                },
+                bar,
+            );
+        }
+        b.add_frame(Frame {
+            name: "tip".into(),
+            parent: Some(1),
+            placement: Isometry3::translation(0.5, 0.0, 0.0),
+        });
+        b.gravity = Some(Vector3::new(0.0, -9.81, 0.0));
+        b.build().expect("valid test model")
+    }
+
+    /// A branched 3-D tree with revolute and prismatic joints about skew
+    /// axes, for algorithm tests that chains would not exercise.
+    pub fn tree() -> Model {
+        let mut b = ModelBuilder::new("test", "tree");
+        let specs: [(Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]); 6] = [
+            (None, JointKind::Revolute, [0.0, 0.0, 1.0], [0.0, 0.0, 0.3], [0.1, 0.0, 0.0]),
+            (Some(0), JointKind::Revolute, [0.0, 1.0, 0.0], [0.1, 0.0, 0.2], [0.0, 0.3, 0.2]),
+            (Some(1), JointKind::Prismatic, [0.6, 0.0, 0.8], [0.4, 0.1, 0.0], [-0.2, 0.1, 0.5]),
+            (Some(2), JointKind::Revolute, [1.0, 0.0, 0.0], [0.0, 0.2, 0.1], [0.4, -0.3, 0.0]),
+            (Some(1), JointKind::Revolute, [0.0, 0.6, 0.8], [0.0, -0.3, 0.1], [0.3, 0.3, -0.3]),
+            (Some(4), JointKind::Prismatic, [0.0, 0.0, 1.0], [0.2, 0.0, 0.0], [0.0, 0.1, 0.2]),
+        ];
+        for (k, (parent, kind, axis, xyz, rpy)) in specs.into_iter().enumerate() {
+            let m = 1.0 + k as f64 * 0.3;
+            b.add_joint(
+                Joint {
+                    name: format!("j{k}"),
+                    kind,
+                    parent,
+                    placement: Isometry3::from_parts(
+                        Translation3::new(xyz[0], xyz[1], xyz[2]),
+                        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+                    ),
+                    axis: Vector3::from(axis).normalize(),
+                    limits: JointLimits::default(),
+                    friction: Default::default(),
+                },
+                Body {
+                    mass: m,
+                    com: Vector3::new(0.05 * k as f64, -0.02, 0.1),
+                    inertia_com: Matrix3::new(0.02, 0.001, 0.0, 0.001, 0.03, 0.002, 0.0, 0.002, 0.025) * m,
+                },
+            );
+        }
+        b.add_frame(Frame {
+            name: "ee".into(),
+            parent: Some(3),
+            placement: Isometry3::translation(0.1, 0.05, 0.2),
+        });
+        b.ee_frame = Some("ee".into());
+        b.build().expect("valid test model")
+    }
+}

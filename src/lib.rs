@@ -1,0 +1,12 @@
+//! torqueloop: a real-time control-loop daemon for robot manipulators.
+//!
+//! Rooms (each uses only the rooms listed before it, see `DESIGN.md`):
+//! [`model`] robot description, [`dynamics`] rigid-body algorithms,
+//! [`sim`] integrators and friction, [`trajectory`] references.
+
+pub mod dynamics;
+pub mod model;
+pub mod sim;
+pub mod trajectory;
+
+pub mod cli;

@@ -1,0 +1,19 @@
+//! The `torqueloop` binary: parses the command line, runs the subcommand
+//! (everything lives in [`torqueloop::cli`]) and maps its error to an exit
+//! code: 0 success, 2 bad input or usage, 1 any other failure.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use torqueloop::cli::{Cli, exit_code};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command.run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("torqueloop: error: {e:#}");
+            ExitCode::from(exit_code(&e))
+        }
+    }
+}
