@@ -4,7 +4,7 @@
 use nalgebra::{DVector, Vector3, Vector6};
 
 use super::Data;
-use super::spatial::{Motion, inertia_matrix, inertia_mul};
+use super::spatial::{Motion, inertia_mul};
 use crate::model::Model;
 
 /// Joint accelerations `q̈ = M⁻¹ (τ − C q̇ − g)` into `data.ddq`.
@@ -28,7 +28,7 @@ pub fn aba<'a>(model: &Model, data: &'a mut Data, q: &[f64], qd: &[f64], tau: &[
         data.v[i] = v;
         data.c[i] = v.cross(&vj);
         let body = &model.bodies[i];
-        data.ia[i] = inertia_matrix(body);
+        data.ia[i] = data.inertia_matrices[i];
         data.pa[i] = v.cross_force(&inertia_mul(body, &v)).to_vector();
     }
     // Pass 2: articulated inertias and bias forces, leaf to root (7.11)–(7.14).

@@ -6,21 +6,22 @@
 use nalgebra::{DMatrix, DVectorViewMut};
 
 use super::{Data, JointCache};
-use super::spatial::inertia_mul;
 use crate::model::Model;
 
 /// Mass matrix `M(q)` (full, symmetric) into `data.mass_matrix`.
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64> {
     let n = model.dof();
     assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    // Entries between joints on different branches stay structurally zero.
+    data.mass_matrix.fill(0.0);
     for i in 0..n {
         data.li_m_i[i] = data.joints[i].transform(q[i]);
-        data.ycrb[i] = model.bodies[i];
+        data.ycrb[i] = data.inertias[i];
     }
     for i in (0..n).rev() {
         let jc = data.joints[i];
         // F = I^c_i S_i, then walk to the root: M_ji = S_jᵀ X* F
-        let mut f = inertia_mul(&data.ycrb[i], &jc.s());
+        let mut f = data.ycrb[i].mul(&jc.s());
         data.mass_matrix[(i, i)] = jc.s_dot(&f);
         let mut j = i;
         while let Some(p) = data.joints[j].parent {
@@ -31,32 +32,11 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64
             data.mass_matrix[(i, j)] = mji;
         }
         if let Some(p) = jc.parent {
-            let moved = data.li_m_i[i].act_body(&data.ycrb[i]);
-            data.ycrb[p] = data.ycrb[p].lumped(&moved);
-        }
-    }
-    // Entries between joints on different branches are structurally zero.
-    for i in 0..n {
-        for j in 0..i {
-            if !is_ancestor(data, j, i) {
-                data.mass_matrix[(i, j)] = 0.0;
-                data.mass_matrix[(j, i)] = 0.0;
-            }
+            let moved = data.li_m_i[i].act_inertia(&data.ycrb[i]);
+            data.ycrb[p].add_assign(&moved);
         }
     }
     &data.mass_matrix
-}
-
-fn is_ancestor(data: &Data, anc: usize, mut j: usize) -> bool {
-    loop {
-        if j == anc {
-            return true;
-        }
-        match data.joints[j].parent {
-            Some(p) => j = p,
-            None => return false,
-        }
-    }
 }
 
 /// Factorises `data.mass_matrix` as `M = Lᵀ D L` in place of

@@ -23,10 +23,17 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
     let n = model.dof();
     assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
     for i in 0..n {
-        let j = &data.joints[i];
-        let li = j.transform(q[i]);
-        data.li_m_i[i] = li;
-        data.o_m_i[i] = match j.parent {
+        data.li_m_i[i] = data.joints[i].transform(q[i]);
+    }
+    world_placements(data);
+}
+
+/// World poses of joints and frames from the current `li_m_i` (which
+/// [`forward_kinematics`], CRBA, RNEA and ABA all leave behind).
+pub(crate) fn world_placements(data: &mut Data) {
+    for i in 0..data.joints.len() {
+        let li = data.li_m_i[i];
+        data.o_m_i[i] = match data.joints[i].parent {
             Some(p) => data.o_m_i[p].compose(&li),
             None => li,
         };
@@ -50,6 +57,11 @@ pub fn frame_pose(data: &Data, frame: usize) -> Se3 {
 /// `[a_k; 0]` (Siciliano et al. (3.30)); non-ancestors give zero columns.
 pub fn frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: usize, rf: ReferenceFrame) {
     forward_kinematics(model, data, q);
+    jacobian_from_placements(data, frame, rf);
+}
+
+/// [`frame_jacobian`] from the current world placements.
+pub(crate) fn jacobian_from_placements(data: &mut Data, frame: usize, rf: ReferenceFrame) {
     data.jacobian.fill(0.0);
     let of = data.o_m_f[frame];
     let mut next = data.frames[frame].0;

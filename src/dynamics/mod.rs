@@ -22,8 +22,8 @@ pub mod spatial;
 
 use nalgebra::{DMatrix, DVector, Matrix6, Vector3, Vector6};
 
-use crate::model::{Body, JointKind, Model};
-use spatial::{Force, Motion, Se3};
+use crate::model::{JointKind, Model};
+use spatial::{Force, Motion, Se3, SpatialInertia};
 
 pub use aba::aba;
 pub use crba::{crba, factorize_mass_matrix, solve_mass_matrix};
@@ -57,8 +57,12 @@ pub struct Data {
     pub a: Vec<Motion>,
     /// Spatial force transmitted by every joint, joint frame (RNEA).
     pub f: Vec<Force>,
+    /// The bodies' inertias in origin form, converted once.
+    pub inertias: Vec<SpatialInertia>,
+    /// The bodies' 6×6 spatial inertia matrices, converted once (ABA).
+    pub inertia_matrices: Vec<Matrix6<f64>>,
     /// Composite rigid-body inertias (CRBA).
-    pub ycrb: Vec<Body>,
+    pub ycrb: Vec<SpatialInertia>,
     /// Articulated-body inertias (ABA).
     pub ia: Vec<Matrix6<f64>>,
     /// Articulated bias forces (ABA).
@@ -117,6 +121,7 @@ impl Data {
                     parent: j.parent,
                     kind: j.kind,
                     axis: j.axis,
+                    axis_id: AxisId::of(&j.axis),
                     placement: Se3::from_isometry(&j.placement),
                 })
                 .collect(),
@@ -131,7 +136,9 @@ impl Data {
             v: vec![Motion::ZERO; n],
             a: vec![Motion::ZERO; n],
             f: vec![Force::ZERO; n],
-            ycrb: vec![Body::zero(); n],
+            inertias: model.bodies.iter().map(SpatialInertia::from_body).collect(),
+            inertia_matrices: model.bodies.iter().map(spatial::inertia_matrix).collect(),
+            ycrb: model.bodies.iter().map(SpatialInertia::from_body).collect(),
             ia: vec![Matrix6::zeros(); n],
             pa: vec![Vector6::zeros(); n],
             u_vec: vec![Vector6::zeros(); n],
@@ -178,12 +185,33 @@ pub(crate) fn subspace_dot(kind: JointKind, axis: &Vector3<f64>, f: &Force) -> f
 
 /// Joint placement at coordinate `q`: `placement · joint(q)`.
 #[inline(always)]
-pub(crate) fn joint_transform(placement: &Se3, kind: JointKind, axis: &Vector3<f64>, q: f64) -> Se3 {
+pub(crate) fn joint_transform(placement: &Se3, kind: JointKind, axis_id: AxisId, axis: &Vector3<f64>, q: f64) -> Se3 {
     match kind {
-        JointKind::Revolute => Se3 {
-            rot: placement.rot * spatial::axis_angle(axis, q),
-            trans: placement.trans,
-        },
+        JointKind::Revolute => {
+            // Rotations about a coordinate axis touch two columns only
+            // (Pinocchio's RX/RY/RZ joints); other axes use Rodrigues.
+            let p = &placement.rot;
+            let rot = match axis_id {
+                AxisId::Other => p * spatial::axis_angle(axis, q),
+                id => {
+                    let (s, c) = q.sin_cos();
+                    let (a, b) = match id {
+                        AxisId::X => (1, 2),
+                        AxisId::Y => (2, 0),
+                        _ => (0, 1),
+                    };
+                    let (pa, pb) = (p.column(a), p.column(b));
+                    let mut rot = *p;
+                    rot.set_column(a, &(pa * c + pb * s));
+                    rot.set_column(b, &(pb * c - pa * s));
+                    rot
+                }
+            };
+            Se3 {
+                rot,
+                trans: placement.trans,
+            }
+        }
         JointKind::Prismatic => Se3 {
             rot: placement.rot,
             trans: placement.trans + placement.rot * (axis * q),
@@ -219,14 +247,36 @@ pub struct JointCache {
     pub parent: Option<usize>,
     pub kind: JointKind,
     pub axis: Vector3<f64>,
+    /// `axis` recognised as a coordinate axis, for a cheaper transform.
+    pub axis_id: AxisId,
     pub placement: Se3,
+}
+
+/// A joint axis that is exactly +x, +y or +z, or any other unit vector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AxisId {
+    X,
+    Y,
+    Z,
+    Other,
+}
+
+impl AxisId {
+    pub fn of(axis: &Vector3<f64>) -> Self {
+        match (axis.x, axis.y, axis.z) {
+            (1.0, 0.0, 0.0) => AxisId::X,
+            (0.0, 1.0, 0.0) => AxisId::Y,
+            (0.0, 0.0, 1.0) => AxisId::Z,
+            _ => AxisId::Other,
+        }
+    }
 }
 
 impl JointCache {
     /// `placement · joint(q)`.
     #[inline(always)]
     pub fn transform(&self, q: f64) -> Se3 {
-        joint_transform(&self.placement, self.kind, &self.axis, q)
+        joint_transform(&self.placement, self.kind, self.axis_id, &self.axis, q)
     }
 
     /// Motion subspace `S`.

@@ -7,7 +7,7 @@
 use nalgebra::{Matrix6, SMatrix, Vector6};
 
 use super::crba::{crba, factorize_mass_matrix, solve_factored};
-use super::kinematics::{ReferenceFrame, frame_classical_acceleration, frame_jacobian};
+use super::kinematics::{ReferenceFrame, frame_classical_acceleration, jacobian_from_placements, world_placements};
 use super::rnea::{coriolis, gravity};
 use super::Data;
 use crate::model::Model;
@@ -135,7 +135,9 @@ pub fn operational_space_inertia(
     if !factorize_mass_matrix(data) {
         return Err(OpSpaceError::MassMatrix);
     }
-    frame_jacobian(model, data, q, frame, ReferenceFrame::LocalWorldAligned);
+    // CRBA left li_m_i at q: only the world poses are missing.
+    world_placements(data);
+    jacobian_from_placements(data, frame, ReferenceFrame::LocalWorldAligned);
     lambda_from_current(data, block, damping)
 }
 

@@ -263,6 +263,62 @@ impl Se3 {
     }
 }
 
+/// Rigid-body inertia about the frame origin (Featherstone (2.63) in
+/// "origin form"): mass `m`, first moment `h = m c` and rotational inertia
+/// `I_o = I_c − m [c]×²` about the origin. Sums of bodies are plain sums,
+/// which makes it the natural type for composite inertias (CRBA).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpatialInertia {
+    pub mass: f64,
+    pub h: Vector3<f64>,
+    pub i_o: Matrix3<f64>,
+}
+
+impl SpatialInertia {
+    pub fn from_body(b: &Body) -> Self {
+        let cx = b.com.cross_matrix();
+        Self {
+            mass: b.mass,
+            h: b.com * b.mass,
+            i_o: b.inertia_com - cx * cx * b.mass,
+        }
+    }
+
+    /// `f = I v = [m v − h × ω ; I_o ω + h × v]`.
+    #[inline(always)]
+    pub fn mul(&self, v: &Motion) -> Force {
+        Force {
+            lin: v.lin * self.mass - self.h.cross(&v.ang),
+            ang: self.i_o * v.ang + self.h.cross(&v.lin),
+        }
+    }
+
+    #[inline(always)]
+    pub fn add_assign(&mut self, o: &SpatialInertia) {
+        self.mass += o.mass;
+        self.h += o.h;
+        self.i_o += o.i_o;
+    }
+}
+
+impl Se3 {
+    /// Origin-form inertia moved from child to parent coordinates: with
+    /// `h' = R h`, `I_o' = R I_o Rᵀ − [h']×[p]× − [p]×[h']× − m [p]×²` and
+    /// `h'' = h' + m p` (parallel-axis theorem about the new origin).
+    #[inline(always)]
+    pub fn act_inertia(&self, y: &SpatialInertia) -> SpatialInertia {
+        let hr = self.rot * y.h;
+        let px = self.trans.cross_matrix();
+        let hx = hr.cross_matrix();
+        let hp = hx * px;
+        SpatialInertia {
+            mass: y.mass,
+            h: hr + self.trans * y.mass,
+            i_o: self.rot * y.i_o * self.rot.transpose() - hp - hp.transpose() - px * px * y.mass,
+        }
+    }
+}
+
 /// Spatial inertia of a body times a motion: `f = I v` (Featherstone (2.62)
 /// in (m, c, I_c) form): `f = m (v − c × ω)`, `n = I_c ω + c × f`.
 #[inline(always)]
@@ -359,6 +415,11 @@ mod tests {
         assert!((inertia_matrix(&x.act_body(&b)) - dense).norm() < 1e-13);
         let v = Motion::new(Vector3::new(0.2, -1.0, 0.5), Vector3::new(1.0, 0.3, -0.7));
         assert!((inertia_mul(&b, &v).to_vector() - i * v.to_vector()).norm() < 1e-14);
+        let y = SpatialInertia::from_body(&b);
+        assert!((y.mul(&v).to_vector() - i * v.to_vector()).norm() < 1e-14);
+        let moved = x.act_inertia(&y);
+        let expect = x.act_articulated(&i) * v.to_vector();
+        assert!((moved.mul(&v).to_vector() - expect).norm() < 1e-13);
     }
 
     #[test]

@@ -1,0 +1,313 @@
+//! The simulated manipulator: forward dynamics by ABA with friction, effort
+//! saturation and joint limits, integrated at a fixed step. One `step` is
+//! one plant tick (zero-order hold of the commanded torque over the period,
+//! optionally split into substeps); nothing here allocates after
+//! [`Plant::new`].
+
+use nalgebra::DVector;
+use serde::Deserialize;
+
+use super::integrator::{Integrator, IntegratorWorkspace};
+use crate::dynamics::{self, Data};
+use crate::model::Model;
+
+/// Friction as the plant applies it (the model gives the coefficients).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantFriction {
+    pub enabled: bool,
+    /// Velocity scale ε [rad/s or m/s] of the smooth sign `tanh(q̇/ε)`.
+    /// Near q̇ = 0 friction then acts as a stiff viscous term of slope
+    /// `f_s/ε` instead of a jump, which an explicit integrator resolves
+    /// without chattering as long as `h f_s / (ε I) ≲ 2`; the default
+    /// suits the shipped robots at 1 kHz.
+    pub smoothing: f64,
+    /// Stribeck velocity v_s: the Coulomb level falls from the static
+    /// `f_s` to the dynamic `f_c` as `exp(−(q̇/v_s)²)` (stiction-aware).
+    pub stribeck_velocity: f64,
+}
+
+impl Default for PlantFriction {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            smoothing: 0.02,
+            stribeck_velocity: 0.1,
+        }
+    }
+}
+
+/// Joint position limits as stiff one-sided spring–dampers: past a limit by
+/// `δ`, the joint feels `τ = −K δ − D q̇` (damping only while moving further
+/// in, so the joint does not stick to the stop).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantLimits {
+    pub enabled: bool,
+    /// Stiffness K [N·m/rad or N/m].
+    pub stiffness: f64,
+    /// Damping D [N·m·s/rad or N·s/m].
+    pub damping: f64,
+}
+
+impl Default for PlantLimits {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            stiffness: 2000.0,
+            damping: 20.0,
+        }
+    }
+}
+
+/// Plant options of an experiment (`[plant]` table).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantOptions {
+    pub integrator: Integrator,
+    /// Integration substeps per plant tick (≥ 1).
+    pub substeps: usize,
+    pub friction: PlantFriction,
+    pub limits: PlantLimits,
+    /// Clip commanded torques to the model's effort limits.
+    pub saturate: bool,
+}
+
+impl Default for PlantOptions {
+    fn default() -> Self {
+        Self {
+            integrator: Integrator::Rk4,
+            substeps: 1,
+            friction: PlantFriction::default(),
+            limits: PlantLimits::default(),
+            saturate: true,
+        }
+    }
+}
+
+/// What happened to the command in one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StepReport {
+    /// At least one torque was clipped to its effort limit.
+    pub saturated: bool,
+    /// The command held a NaN or infinity; zero torque was applied instead.
+    pub non_finite: bool,
+}
+
+/// Simulated manipulator state and its preallocated workspace.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    model: Model,
+    options: PlantOptions,
+    data: Data,
+    ws: IntegratorWorkspace,
+    /// Joint positions.
+    pub q: DVector<f64>,
+    /// Joint velocities.
+    pub qd: DVector<f64>,
+    /// Torque applied in the last step (after saturation / rejection).
+    pub tau_applied: DVector<f64>,
+    /// Plant time [s].
+    pub t: f64,
+    friction: DVector<f64>,
+    total: DVector<f64>,
+}
+
+impl Plant {
+    /// A plant at rest at `q0`.
+    pub fn new(model: Model, options: PlantOptions, q0: &[f64]) -> Self {
+        let n = model.dof();
+        assert_eq!(q0.len(), n, "initial q has {} entries, the model has {n} joints", q0.len());
+        Self {
+            data: Data::new(&model),
+            ws: IntegratorWorkspace::new(n),
+            q: DVector::from_column_slice(q0),
+            qd: DVector::zeros(n),
+            tau_applied: DVector::zeros(n),
+            t: 0.0,
+            friction: DVector::zeros(n),
+            total: DVector::zeros(n),
+            options: PlantOptions {
+                substeps: options.substeps.max(1),
+                ..options
+            },
+            model,
+        }
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    pub fn options(&self) -> &PlantOptions {
+        &self.options
+    }
+
+    /// Advances the plant by `dt` with `tau` held constant. A non-finite
+    /// command never reaches the integrator: zero torque is applied and the
+    /// report says so (the caller decides about safe mode).
+    pub fn step(&mut self, tau: &[f64], dt: f64) -> StepReport {
+        let n = self.model.dof();
+        assert_eq!(tau.len(), n, "torque command has {} entries, the model has {n} joints", tau.len());
+        let mut report = StepReport::default();
+        if tau.iter().any(|v| !v.is_finite()) {
+            report.non_finite = true;
+            self.tau_applied.fill(0.0);
+        } else {
+            for (i, (&t, j)) in tau.iter().zip(&self.model.joints).enumerate() {
+                let e = j.limits.effort;
+                let clipped = if self.options.saturate { t.clamp(-e, e) } else { t };
+                report.saturated |= clipped != t;
+                self.tau_applied[i] = clipped;
+            }
+        }
+        let h = dt / self.options.substeps as f64;
+        let Plant {
+            model,
+            options,
+            data,
+            ws,
+            q,
+            qd,
+            tau_applied,
+            friction,
+            total,
+            ..
+        } = self;
+        for _ in 0..options.substeps {
+            options.integrator.step(q.as_mut_slice(), qd.as_mut_slice(), h, ws, |q, qd, qdd| {
+                external_torque(model, options, q, qd, friction.as_mut_slice());
+                for i in 0..q.len() {
+                    total[i] = tau_applied[i] + friction[i];
+                }
+                let a = dynamics::aba(model, data, q, qd, total.as_slice());
+                qdd.copy_from_slice(a.as_slice());
+            });
+        }
+        self.t += dt;
+        report
+    }
+
+    /// Total energy `(kinetic, potential)` of the current state.
+    pub fn energy(&mut self) -> (f64, f64) {
+        dynamics::energy(&self.model, &mut self.data, self.q.as_slice(), self.qd.as_slice())
+    }
+}
+
+/// Torques the environment adds to the motor torque: minus friction, plus
+/// the joint-limit spring–dampers.
+fn external_torque(model: &Model, options: &PlantOptions, q: &[f64], qd: &[f64], out: &mut [f64]) {
+    let fr = &options.friction;
+    let lim = &options.limits;
+    for (i, j) in model.joints.iter().enumerate() {
+        let mut t = 0.0;
+        let v = qd[i];
+        if fr.enabled && !j.friction.is_zero() {
+            t -= dynamics::friction::joint_friction(&j.friction, v, fr.smoothing, fr.stribeck_velocity);
+        }
+        if lim.enabled {
+            let (lo, hi) = (j.limits.lower, j.limits.upper);
+            if q[i] > hi {
+                t -= lim.stiffness * (q[i] - hi) + if v > 0.0 { lim.damping * v } else { 0.0 };
+            } else if q[i] < lo {
+                t -= lim.stiffness * (q[i] - lo) + if v < 0.0 { lim.damping * v } else { 0.0 };
+            }
+        }
+        out[i] = t;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::test_models;
+
+    fn frictionless() -> PlantOptions {
+        PlantOptions {
+            friction: PlantFriction {
+                enabled: false,
+                ..Default::default()
+            },
+            limits: PlantLimits {
+                enabled: false,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn free_plant_conserves_energy_and_substeps_converge() {
+        let m = test_models::planar2r();
+        let mut p = Plant::new(m.clone(), frictionless(), &[0.3, 0.2]);
+        let (k0, p0) = p.energy();
+        for _ in 0..1000 {
+            p.step(&[0.0, 0.0], 1e-3);
+        }
+        let (k1, p1) = p.energy();
+        assert!(((k1 + p1) - (k0 + p0)).abs() < 1e-8, "energy drift {}", (k1 + p1) - (k0 + p0));
+        let mut fine = Plant::new(m, PlantOptions { substeps: 4, ..frictionless() }, &[0.3, 0.2]);
+        for _ in 0..1000 {
+            fine.step(&[0.0, 0.0], 1e-3);
+        }
+        assert!((&fine.q - &p.q).amax() < 1e-7, "{}", (&fine.q - &p.q).amax());
+    }
+
+    #[test]
+    fn saturation_and_non_finite_commands() {
+        let mut m = test_models::planar2r();
+        m.joints[0].limits.effort = 5.0;
+        let mut p = Plant::new(m, frictionless(), &[0.0, 0.0]);
+        let r = p.step(&[10.0, 1.0], 1e-3);
+        assert!(r.saturated && !r.non_finite);
+        assert_eq!(p.tau_applied.as_slice(), &[5.0, 1.0]);
+        let r = p.step(&[f64::NAN, 1.0], 1e-3);
+        assert!(r.non_finite);
+        assert_eq!(p.tau_applied.as_slice(), &[0.0, 0.0]);
+        assert!(p.q.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn friction_holds_a_joint_at_rest_without_chatter() {
+        // Horizontal single joint (gravity along the axis): a torque below
+        // the static friction level must not move it noticeably, and the
+        // velocity must not flip sign tick after tick.
+        let mut m = test_models::planar2r();
+        m.gravity = nalgebra::Vector3::zeros();
+        for j in &mut m.joints {
+            j.friction = crate::model::Friction { viscous: 0.1, coulomb: 0.5, static_coulomb: 0.8 };
+        }
+        let mut p = Plant::new(m, PlantOptions::default(), &[0.0, 0.0]);
+        let mut flips = 0;
+        let mut last = 0.0f64;
+        for _ in 0..2000 {
+            p.step(&[0.3, 0.0], 1e-3);
+            if p.qd[0] * last < 0.0 {
+                flips += 1;
+            }
+            last = p.qd[0];
+        }
+        assert_eq!(flips, 0);
+        assert!(p.qd[0].abs() < 0.02 && p.qd[0] > 0.0, "creep velocity {}", p.qd[0]);
+        // above the breakaway level it accelerates freely
+        let mut fast = p.clone();
+        for _ in 0..500 {
+            fast.step(&[2.0, 0.0], 1e-3);
+        }
+        assert!(fast.qd[0] > 1.0);
+    }
+
+    #[test]
+    fn joint_limits_push_back() {
+        let mut m = test_models::planar2r();
+        m.gravity = nalgebra::Vector3::zeros();
+        m.joints[1].limits.upper = 0.5;
+        let opts = PlantOptions { friction: PlantFriction { enabled: false, ..Default::default() }, ..Default::default() };
+        let mut p = Plant::new(m, opts, &[0.0, 0.0]);
+        for _ in 0..3000 {
+            p.step(&[0.0, 1.0], 1e-3);
+        }
+        // static balance: K δ = τ  →  δ = 1/2000
+        assert!((p.q[1] - 0.5 - 1.0 / 2000.0).abs() < 1e-4, "q2 = {}", p.q[1]);
+    }
+}
