@@ -5,14 +5,16 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use torqueloop::cli::{Cli, exit_code};
+use torqueloop::cli::{Cli, exit_code, is_broken_pipe};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command.run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("torqueloop: error: {e:#}");
+            if !is_broken_pipe(&e) {
+                eprintln!("torqueloop: error: {e:#}");
+            }
             ExitCode::from(exit_code(&e))
         }
     }

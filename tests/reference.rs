@@ -13,17 +13,19 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{DMatrix, Matrix4, Vector3};
 use serde::Deserialize;
 use torqueloop::dynamics::{
-    Data, OpSpaceBlock, ReferenceFrame, aba, coriolis, crba, energy, forward_kinematics, frame_classical_acceleration,
-    frame_jacobian, gravity, operational_space_inertia, rnea,
+    Data, OpSpaceBlock, ReferenceFrame, aba, coriolis, crba, energy, forward_kinematics,
+    frame_classical_acceleration, frame_jacobian, gravity, operational_space_inertia, rnea,
 };
 use torqueloop::model::Model;
 use torqueloop::model::robot_file::load_model;
 use torqueloop::sim::{Integrator, IntegratorWorkspace};
+
+mod common;
 
 /// Normwise tolerance of every quantity but `Λ`.
 const TOL: f64 = 1e-9;
@@ -88,15 +90,16 @@ struct Simulation {
     energy: Vec<f64>,
 }
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn fixture(robot: &str) -> Fixture {
-    let path = repo().join("tests/data/reference").join(format!("{robot}.json"));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run python3 tools/import_reference.py)", path.display()));
-    let f: Fixture = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let path = common::repo_path("tests/data/reference").join(format!("{robot}.json"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e} (run python3 tools/import_reference.py)",
+            path.display()
+        )
+    });
+    let f: Fixture =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(f.robot, robot, "{}", path.display());
     assert!(!f.states.is_empty(), "{}: no states", path.display());
     f
@@ -104,7 +107,7 @@ fn fixture(robot: &str) -> Fixture {
 
 /// Loads `configs/robots/<file>`; `gravity` overrides the file's.
 fn model(file: &str, gravity: Option<[f64; 3]>) -> Model {
-    let path = repo().join("configs/robots").join(file);
+    let path = common::repo_path("configs/robots").join(file);
     let m = load_model(&path).unwrap_or_else(|e| panic!("loading {}: {e}", path.display()));
     match gravity {
         Some(g) => m.with_gravity(Vector3::from(g)),
@@ -144,7 +147,10 @@ impl Arr {
     }
     fn top_left(rows: usize, cols: usize, at: impl Fn(usize, usize) -> f64) -> Self {
         Arr {
-            data: (0..rows).flat_map(|r| (0..cols).map(move |c| (r, c))).map(|(r, c)| at(r, c)).collect(),
+            data: (0..rows)
+                .flat_map(|r| (0..cols).map(move |c| (r, c)))
+                .map(|(r, c)| at(r, c))
+                .collect(),
             rows,
             cols,
         }
@@ -170,14 +176,18 @@ impl Report {
     }
 
     fn fail(&mut self, at: &str, msg: impl AsRef<str>) {
-        self.failures.push(format!("{} {at}: {}", self.label, msg.as_ref()));
+        self.failures
+            .push(format!("{} {at}: {}", self.label, msg.as_ref()));
     }
 
     /// Normwise check `max|got − want| ≤ tol · max(1, max|want|)`.
     fn close(&mut self, at: &str, quantity: &str, got: Arr, want: Arr, tol: f64) {
         self.checks += 1;
         if (got.rows, got.cols) != (want.rows, want.cols) || got.data.len() != want.data.len() {
-            let msg = format!("{quantity}: shape {}×{}, reference {}×{}", got.rows, got.cols, want.rows, want.cols);
+            let msg = format!(
+                "{quantity}: shape {}×{}, reference {}×{}",
+                got.rows, got.cols, want.rows, want.cols
+            );
             return self.fail(at, msg);
         }
         let scale = want.data.iter().fold(1.0f64, |s, x| s.max(x.abs()));
@@ -206,7 +216,11 @@ impl Report {
     /// Panics with every failure, or returns the number of checks done.
     fn finish(self) -> usize {
         if !self.failures.is_empty() {
-            let mut msg = format!("{} of {} checks failed:\n", self.failures.len(), self.checks);
+            let mut msg = format!(
+                "{} of {} checks failed:\n",
+                self.failures.len(),
+                self.checks
+            );
             for f in self.failures.iter().take(60) {
                 let _ = writeln!(msg, "  {f}");
             }
@@ -230,16 +244,35 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
         rep.fail("model", format!("{n} joints, the reference has {}", fx.dof));
         return rep.finish();
     }
-    rep.close("model", "gravity", Arr::vector(m.gravity.as_slice()), Arr::vector(&fx.gravity), 1e-12);
+    rep.close(
+        "model",
+        "gravity",
+        Arr::vector(m.gravity.as_slice()),
+        Arr::vector(&fx.gravity),
+        1e-12,
+    );
     let ee = m.ee_frame;
     if m.frames[ee].name != fx.ee_frame {
-        rep.fail("model", format!("ee frame is `{}`, the reference's is `{}`", m.frames[ee].name, fx.ee_frame));
+        rep.fail(
+            "model",
+            format!(
+                "ee frame is `{}`, the reference's is `{}`",
+                m.frames[ee].name, fx.ee_frame
+            ),
+        );
     }
-    let frames: Vec<(String, Option<usize>)> = fx.frames.iter().map(|f| (f.clone(), m.frame_index(f))).collect();
+    let frames: Vec<(String, Option<usize>)> = fx
+        .frames
+        .iter()
+        .map(|f| (f.clone(), m.frame_index(f)))
+        .collect();
     for (name, k) in &frames {
         if k.is_none() {
             let known: Vec<&str> = m.frames.iter().map(|f| f.name.as_str()).collect();
-            rep.fail("model", format!("no frame `{name}`; frames: {}", known.join(", ")));
+            rep.fail(
+                "model",
+                format!("no frame `{name}`; frames: {}", known.join(", ")),
+            );
         }
     }
     let block = match fx.lambda_linear_rows.as_slice() {
@@ -248,7 +281,13 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
         rows => panic!("{label}: unexpected lambda_linear rows {rows:?}"),
     };
     if OpSpaceBlock::linear_for(m) != block {
-        rep.fail("model", format!("linear_for gives {:?}, the reference uses {block:?}", OpSpaceBlock::linear_for(m)));
+        rep.fail(
+            "model",
+            format!(
+                "linear_for gives {:?}, the reference uses {block:?}",
+                OpSpaceBlock::linear_for(m)
+            ),
+        );
     }
 
     let mut d = Data::new(m);
@@ -269,19 +308,43 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
 
         forward_kinematics(m, &mut d, &s.q);
         let pose = |d: &Data, k: usize| Arr::matrix4(&d.o_m_f[k].to_homogeneous());
-        rep.close(at, "ee_placement", pose(&d, ee), Arr::nested(&s.ee_placement), TOL);
+        rep.close(
+            at,
+            "ee_placement",
+            pose(&d, ee),
+            Arr::nested(&s.ee_placement),
+            TOL,
+        );
         for (name, k) in &frames {
             if let (Some(k), Some(want)) = (k, s.frame_placements.get(name)) {
-                rep.close(at, &format!("frame_placements[{name}]"), pose(&d, *k), Arr::nested(want), TOL);
+                rep.close(
+                    at,
+                    &format!("frame_placements[{name}]"),
+                    pose(&d, *k),
+                    Arr::nested(want),
+                    TOL,
+                );
             }
         }
         for (k, want) in s.joint_placements.iter().enumerate() {
             let got = Arr::matrix4(&d.o_m_i[k].to_homogeneous());
-            rep.close(at, &format!("joint_placements[{k}]"), got, Arr::nested(want), TOL);
+            rep.close(
+                at,
+                &format!("joint_placements[{k}]"),
+                got,
+                Arr::nested(want),
+                TOL,
+            );
         }
 
         frame_jacobian(m, &mut d, &s.q, ee, ReferenceFrame::LocalWorldAligned);
-        rep.close(at, "jacobian_lwa", Arr::dmatrix(&d.jacobian), Arr::nested(&s.jacobian_lwa), TOL);
+        rep.close(
+            at,
+            "jacobian_lwa",
+            Arr::dmatrix(&d.jacobian),
+            Arr::nested(&s.jacobian_lwa),
+            TOL,
+        );
         let got = frame_classical_acceleration(m, &mut d, &s.q, &s.qd, None, ee);
         rep.close(at, "jdot_qd_lwa", v(got.as_slice()), v(&s.jdot_qd_lwa), TOL);
 
@@ -322,11 +385,20 @@ fn check_simulation(label: &str, m: &Model, fx: &Fixture) -> usize {
         k + p
     };
     let e0 = total(&mut d, &q, &qd);
-    rep.close("t=0", "energy", Arr::vector(&[e0]), Arr::vector(&[sim.energy0]), TOL);
+    rep.close(
+        "t=0",
+        "energy",
+        Arr::vector(&[e0]),
+        Arr::vector(&[sim.energy0]),
+        TOL,
+    );
     let mut step = 0usize;
     for (i, &t) in sim.record_times.iter().enumerate() {
         let target = (t / sim.h).round() as usize;
-        assert!((target as f64 * sim.h - t).abs() < 1e-9, "{label}: record time {t} is not a multiple of h");
+        assert!(
+            (target as f64 * sim.h - t).abs() < 1e-9,
+            "{label}: record time {t} is not a multiple of h"
+        );
         while step < target {
             Integrator::Rk4.step(&mut q, &mut qd, sim.h, &mut ws, |q, qd, qdd| {
                 qdd.copy_from_slice(aba(m, &mut d, q, qd, &sim.tau).as_slice());
@@ -337,7 +409,13 @@ fn check_simulation(label: &str, m: &Model, fx: &Fixture) -> usize {
         rep.close(&at, "q", Arr::vector(&q), Arr::vector(&sim.q[i]), TOL);
         rep.close(&at, "qd", Arr::vector(&qd), Arr::vector(&sim.qd[i]), TOL);
         let e = total(&mut d, &q, &qd);
-        rep.close(&at, "energy", Arr::vector(&[e]), Arr::vector(&[sim.energy[i]]), TOL);
+        rep.close(
+            &at,
+            "energy",
+            Arr::vector(&[e]),
+            Arr::vector(&[sim.energy[i]]),
+            TOL,
+        );
     }
     assert_eq!(step, sim.steps, "{label}: steps");
     rep.finish()
@@ -349,10 +427,26 @@ fn check_robot(robot: &str, file: &str, gravity: Option<[f64; 3]>) {
     let m = model(file, gravity);
     let label = format!("{robot} [{}]", Path::new(file).display());
     let checks = check_states(&label, &m, &fx);
-    // every state checks at least 11 quantities + one per joint and frame
-    assert!(checks >= fx.states.len() * (11 + fx.dof + fx.frames.len()), "{label}: only {checks} checks");
+    // per state: 8 quantities, every frame, every joint, every valid Λ;
+    // plus the model's gravity
+    let valid = |r: Option<&LambdaRef>| r.is_some_and(|r| r.valid) as usize;
+    let expected: usize = fx
+        .states
+        .iter()
+        .map(|s| {
+            8 + fx.frames.len()
+                + fx.dof
+                + valid(Some(&s.lambda_linear))
+                + valid(s.lambda_full.as_ref())
+        })
+        .sum();
+    assert_eq!(checks, 1 + expected, "{label}: number of checks");
     let sim_checks = check_simulation(&label, &m, &fx);
-    assert_eq!(sim_checks, 1 + 3 * fx.simulation.record_times.len(), "{label}");
+    assert_eq!(
+        sim_checks,
+        1 + 3 * fx.simulation.record_times.len(),
+        "{label}"
+    );
 }
 
 // ---------------------------------------------------------------- tests
@@ -379,6 +473,7 @@ fn puma560_dh_matches_reference() {
 
 #[test]
 fn puma560_urdf_matches_reference() {
+    // The same robot through the URDF loader (a URDF carries no gravity).
     check_robot("puma560", "puma560.urdf", Some([0.0, 0.0, -9.81]));
 }
 
@@ -388,14 +483,42 @@ fn puma560_urdf_matches_reference() {
 fn normwise_check_has_the_documented_threshold() {
     let want = Arr::vector(&[3.0, -0.5]);
     let mut rep = Report::new("self-test");
-    rep.close("s", "x", Arr::vector(&[3.0 + 2.9e-9, -0.5]), Arr::vector(&want.data), TOL);
-    rep.close("s", "x", Arr::vector(&[0.01 + 0.9e-9]), Arr::vector(&[0.01]), TOL);
+    rep.close(
+        "s",
+        "x",
+        Arr::vector(&[3.0 + 2.9e-9, -0.5]),
+        Arr::vector(&want.data),
+        TOL,
+    );
+    rep.close(
+        "s",
+        "x",
+        Arr::vector(&[0.01 + 0.9e-9]),
+        Arr::vector(&[0.01]),
+        TOL,
+    );
     assert_eq!(rep.finish(), 2);
     let mut rep = Report::new("self-test");
     rep.close("s", "x", Arr::vector(&[3.0 + 3.1e-9, -0.5]), want, TOL);
     rep.close("s", "y", Arr::vector(&[f64::NAN]), Arr::vector(&[0.0]), TOL);
-    rep.close("s", "z", Arr::vector(&[0.01 + 1.1e-9]), Arr::vector(&[0.01]), TOL);
-    rep.close("s", "w", Arr::vector(&[0.0; 3]), Arr::vector(&[0.0; 2]), TOL);
+    rep.close(
+        "s",
+        "z",
+        Arr::vector(&[0.01 + 1.1e-9]),
+        Arr::vector(&[0.01]),
+        TOL,
+    );
+    rep.close(
+        "s",
+        "w",
+        Arr::vector(&[0.0; 3]),
+        Arr::vector(&[0.0; 2]),
+        TOL,
+    );
     assert_eq!(rep.failures.len(), 4, "{:?}", rep.failures);
-    assert!(rep.failures[0].contains("self-test s: x: max |x − ref| = 3.100e-9 at [0]"), "{}", rep.failures[0]);
+    assert!(
+        rep.failures[0].contains("self-test s: x: max |x − ref| = 3.100e-9 at [0]"),
+        "{}",
+        rep.failures[0]
+    );
 }

@@ -28,6 +28,17 @@ import sys
 from xml.sax.saxutils import quoteattr
 
 ROBOTS = ["planar2r", "panda", "ur5", "puma560"]
+
+# torqueloop URDF extensions per robot (other URDF readers ignore unknown
+# elements, as they do <gazebo>): published data that our loader would
+# otherwise reject, kept as is so the model matches the reference.
+EXTENSIONS = {
+    "puma560": [
+        "<!-- link3's published inertia (Armstrong et al. 1986, as in Corke's toolbox) violates the"
+        " triangle inequality: Ixx + Izz = 0.0785 < Iyy = 0.086. Accept it as is. -->",
+        '<torqueloop skip_triangle_inequality="true"/>',
+    ],
+}
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 
@@ -136,8 +147,9 @@ def generate(ref):
         " (urdf_chain); do not edit by hand. -->",
         f"<!-- source: {ref['source'].replace('--', '-')} -->" if ref.get("source") else None,
         f"<robot name={quoteattr(name)}>",
-        link_xml(chain["root_link"], chain.get("root_link_inertial")),
     ]
+    lines += ["  " + e for e in EXTENSIONS.get(name, [])]
+    lines.append(link_xml(chain["root_link"], chain.get("root_link_inertial")))
     # Links follow the depth-first joint order: each child link is written
     # just before the joint that creates it.
     for j in chain["joints"]:

@@ -20,8 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use super::{bad_input, load_model_arg, parse_vec3};
 use crate::dynamics::{
-    Data, OpSpaceBlock, ReferenceFrame, aba, coriolis, crba, frame_classical_acceleration, frame_jacobian, gravity,
-    operational_space_inertia, rnea,
+    Data, OpSpaceBlock, ReferenceFrame, aba, coriolis, crba, frame_classical_acceleration,
+    frame_jacobian, gravity, operational_space_inertia, rnea,
 };
 use crate::model::Model;
 
@@ -235,16 +235,28 @@ impl<'m> Evaluator<'m> {
         if cond > COND_MAX {
             return None;
         }
-        Some((0..k).map(|r| (0..k).map(|c| self.data.lambda[(r, c)]).collect()).collect())
+        Some(
+            (0..k)
+                .map(|r| (0..k).map(|c| self.data.lambda[(r, c)]).collect())
+                .collect(),
+        )
     }
 }
 
 impl EvalOutput {
     fn all_finite(&self) -> bool {
         let vecs = [&self.rnea, &self.gravity, &self.coriolis, &self.aba];
-        let mats = [Some(&self.mass_matrix), Some(&self.jacobian), self.lambda_linear.as_ref(), self.lambda.as_ref()];
+        let mats = [
+            Some(&self.mass_matrix),
+            Some(&self.jacobian),
+            self.lambda_linear.as_ref(),
+            self.lambda.as_ref(),
+        ];
         vecs.iter().all(|v| v.iter().all(|x| x.is_finite()))
-            && mats.iter().flatten().all(|m| m.iter().flatten().all(|x| x.is_finite()))
+            && mats
+                .iter()
+                .flatten()
+                .all(|m| m.iter().flatten().all(|x| x.is_finite()))
             && self.frame_pose.iter().flatten().all(|x| x.is_finite())
             && self.jdot_qd.iter().all(|x| x.is_finite())
     }
@@ -305,12 +317,16 @@ pub fn eval_stream(
         let answer = match std::str::from_utf8(&buf) {
             Err(e) => Err(format!("not valid UTF-8 (at byte {})", e.valid_up_to())),
             Ok(text) if text.trim().is_empty() => continue,
-            Ok(text) => evaluator.parse_line(text.trim()).and_then(|s| evaluator.eval(&s)),
+            Ok(text) => evaluator
+                .parse_line(text.trim())
+                .and_then(|s| evaluator.eval(&s)),
         };
         match answer {
             Ok(o) => {
-                serde_json::to_writer(&mut *out, &o).map_err(io::Error::other)?;
-                out.write_all(b"\n")?;
+                // Serialise first, so that a failed write stays an io::Error.
+                let mut line = serde_json::to_string(&o).map_err(io::Error::other)?;
+                line.push('\n');
+                out.write_all(line.as_bytes())?;
                 out.flush()?;
                 summary.answered += 1;
             }
@@ -334,7 +350,10 @@ mod tests {
         let (mut out, mut err) = (Vec::new(), Vec::new());
         let s = eval_stream(&mut ev, input, &mut out, &mut err).expect("in-memory streams");
         let out = String::from_utf8(out).expect("utf-8 output");
-        let values = out.lines().map(|l| serde_json::from_str(l).expect("output is JSON")).collect();
+        let values = out
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("output is JSON"))
+            .collect();
         (s, values, String::from_utf8(err).expect("utf-8 messages"))
     }
 
@@ -344,13 +363,25 @@ mod tests {
         let input = b"{\"q\":[0.1,0.2]}\n\n{\"q\":[1]}\nnot json\n{\"q\":[0,0],\"qdot\":[0,0]}\n\
                       {\"q\":[0.3,0.4],\"qd\":[1,2],\"tau\":null}\r\n\xff\n{\"q\":[1e999,0]}";
         let (s, values, err) = run_lines(&m, input);
-        assert_eq!(s, StreamSummary { answered: 2, rejected: 5 }, "{err}");
+        assert_eq!(
+            s,
+            StreamSummary {
+                answered: 2,
+                rejected: 5
+            },
+            "{err}"
+        );
         assert!(err.contains("line 3: `q` has 1 entries"), "{err}");
         assert!(err.contains("line 4: not valid JSON"), "{err}");
         assert!(err.contains("line 5: ") && err.contains("qdot"), "{err}");
         assert!(err.contains("line 7: not valid UTF-8"), "{err}");
         assert!(err.contains("line 8: "), "{err}");
-        let keys: Vec<&str> = values[0].as_object().expect("object").keys().map(String::as_str).collect();
+        let keys: Vec<&str> = values[0]
+            .as_object()
+            .expect("object")
+            .keys()
+            .map(String::as_str)
+            .collect();
         let mut expected = [
             "rnea",
             "gravity",
@@ -387,10 +418,13 @@ mod tests {
         let s = ev.parse_line("{\"q\":[0.3,-0.8]}").expect("valid line");
         let o = ev.eval(&s).expect("finite");
         let (g, q1, q12) = (9.81, 0.3f64, -0.5f64);
-        let expect = [(0.25 + 0.5) * g * q1.cos() + 0.25 * g * q12.cos(), 0.25 * g * q12.cos()];
-        for k in 0..2 {
-            assert!((o.gravity[k] - expect[k]).abs() < 1e-12);
-            assert_eq!(o.rnea[k], o.gravity[k]);
+        let expect = [
+            (0.25 + 0.5) * g * q1.cos() + 0.25 * g * q12.cos(),
+            0.25 * g * q12.cos(),
+        ];
+        for ((g, e), r) in o.gravity.iter().zip(expect).zip(&o.rnea) {
+            assert!((g - e).abs() < 1e-12, "{g} vs {e}");
+            assert_eq!(r, g);
         }
     }
 

@@ -21,7 +21,7 @@ use clap::{Parser, Subcommand};
 use crate::model::Model;
 use crate::model::robot_file::load_model;
 
-/// `torqueloop`: real-time robot control-loop daemon and tools.
+/// torqueloop: real-time robot control-loop daemon and tools.
 #[derive(Debug, Parser)]
 #[command(name = "torqueloop", version, about, propagate_version = true)]
 pub struct Cli {
@@ -81,6 +81,15 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
     }
 }
 
+/// True when the error is a write to a closed pipe (`torqueloop … | head`):
+/// the reader has gone, so there is nobody to tell.
+pub fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|e| {
+        e.downcast_ref::<std::io::Error>()
+            .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 /// Loads a robot file for a command; a loader error (it names the file, the
 /// line and the field) is bad input.
 pub fn load_model_arg(path: &Path) -> anyhow::Result<Model> {
@@ -91,7 +100,10 @@ pub fn load_model_arg(path: &Path) -> anyhow::Result<Model> {
 pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 3 {
-        return Err(format!("expected three comma-separated numbers X,Y,Z, got {} value(s)", parts.len()));
+        return Err(format!(
+            "expected three comma-separated numbers X,Y,Z, got {} value(s)",
+            parts.len()
+        ));
     }
     let mut v = [0.0; 3];
     for (slot, p) in v.iter_mut().zip(&parts) {
@@ -118,9 +130,14 @@ mod tests {
 
     #[test]
     fn bad_input_maps_to_exit_2_even_under_context() {
-        let e = bad_input::<()>("nope").unwrap_err().context("while doing x");
+        let e = bad_input::<()>("nope")
+            .unwrap_err()
+            .context("while doing x");
         assert_eq!(exit_code(&e), EXIT_BAD_INPUT);
         assert_eq!(exit_code(&anyhow::anyhow!("io")), EXIT_FAILURE);
+        let pipe = anyhow::Error::new(std::io::Error::from(std::io::ErrorKind::BrokenPipe));
+        assert!(is_broken_pipe(&pipe.context("writing")));
+        assert!(!is_broken_pipe(&e));
     }
 
     #[test]

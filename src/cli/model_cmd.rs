@@ -28,12 +28,12 @@ pub fn run(args: &ModelArgs) -> anyhow::Result<()> {
     let model = load_model_arg(&args.path)?;
     let summary = ModelSummary::new(&model, &args.path);
     let mut out = std::io::stdout().lock();
-    if args.json {
-        serde_json::to_writer_pretty(&mut out, &summary)?;
-        writeln!(out)?;
+    let text = if args.json {
+        serde_json::to_string_pretty(&summary)? + "\n"
     } else {
-        out.write_all(summary.to_text().as_bytes())?;
-    }
+        summary.to_text()
+    };
+    out.write_all(text.as_bytes())?;
     out.flush()?;
     Ok(())
 }
@@ -169,7 +169,8 @@ impl ModelSummary {
         s += "\njoints (limits and friction in rad, rad/s, N·m for revolute; m, m/s, N for prismatic):\n";
         let mut rows = vec![
             [
-                "#", "name", "type", "parent", "lower", "upper", "velocity", "effort", "viscous", "coulomb", "static",
+                "#", "name", "type", "parent", "lower", "upper", "velocity", "effort", "viscous",
+                "coulomb", "static",
             ]
             .map(String::from)
             .to_vec(),
@@ -194,7 +195,12 @@ impl ModelSummary {
                 num(j.friction.static_coulomb),
             ]);
         }
-        s += &table(&rows, &[true, false, false, false, true, true, true, true, true, true, true]);
+        s += &table(
+            &rows,
+            &[
+                true, false, false, false, true, true, true, true, true, true, true,
+            ],
+        );
 
         s += "\nframes:\n";
         let mut rows = vec![["name", "parent joint", ""].map(String::from).to_vec()];
@@ -227,7 +233,13 @@ fn num(x: f64) -> String {
 fn table(rows: &[Vec<String>], right: &[bool]) -> String {
     let ncol = rows.iter().map(Vec::len).max().unwrap_or(0);
     let width: Vec<usize> = (0..ncol)
-        .map(|c| rows.iter().filter_map(|r| r.get(c)).map(|s| s.chars().count()).max().unwrap_or(0))
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|s| s.chars().count())
+                .max()
+                .unwrap_or(0)
+        })
         .collect();
     let mut s = String::new();
     for r in rows {
@@ -260,7 +272,10 @@ mod tests {
 
     #[test]
     fn table_aligns_columns() {
-        let rows = vec![vec!["a".to_string(), "1".into()], vec!["long".into(), "22".into()]];
+        let rows = vec![
+            vec!["a".to_string(), "1".into()],
+            vec!["long".into(), "22".into()],
+        ];
         assert_eq!(table(&rows, &[false, true]), "  a      1\n  long  22\n");
     }
 }

@@ -186,6 +186,13 @@ impl DhRow {
         out
     }
 
+    fn span_of_err(&self, e: &ModelError) -> Option<std::ops::Range<usize>> {
+        match e {
+            ModelError::Invalid { field, .. } => self.span_of(field),
+            _ => None,
+        }
+    }
+
     /// Span of the key a validation error's `field` refers to.
     fn span_of(&self, field: &str) -> Option<std::ops::Range<usize>> {
         let key = field.rsplit('.').next().unwrap_or(field);
@@ -312,31 +319,27 @@ pub fn build_dh(
         }
         let (a, alpha, offset) = (val(&row.a), val(&row.alpha), val(&row.offset));
         let (d, theta) = (val(&row.d), val(&row.theta));
-        // motion: joint frame in frame {i-1}; link: frame {i} in joint frame.
+        // `motion`: the joint-variable factor at q = 0 (Rz(θ) or Tz(d) with
+        // q = 0), `fixed_d`: the constant d of a revolute row.
         let motion = if revolute {
             rot_z(offset)
         } else {
             rot_z(theta) * tr(0.0, offset)
         };
+        let fixed_d = if revolute {
+            tr(0.0, d)
+        } else {
+            Isometry3::identity()
+        };
+        // (joint i's placement, frame {i} in joint i's frame)
         let (placement, link) = match dh.convention {
-            DhConvention::Standard => {
-                let link = if revolute {
-                    tr(0.0, d)
-                } else {
-                    Isometry3::identity()
-                } * tr(a, 0.0)
-                    * rot_x(alpha);
-                (prev * motion, link)
-            }
+            // joint i = {i-1}·motion; {i} = joint i · Rot(z, q)·Tz(d)·Tx(a)·Rx(α)
+            DhConvention::Standard => (prev * motion, fixed_d * tr(a, 0.0) * rot_x(alpha)),
+            // joint i = {i} = {i-1}·Rx(α)·Tx(a)·motion·Tz(d), moved by Rot(z, q)
             DhConvention::Modified => {
-                let fixed = if revolute {
-                    tr(0.0, d)
-                } else {
-                    Isometry3::identity()
-                };
                 let first = if k == 0 { base } else { Isometry3::identity() };
                 (
-                    first * rot_x(alpha) * tr(a, 0.0) * motion * fixed,
+                    first * rot_x(alpha) * tr(a, 0.0) * motion * fixed_d,
                     Isometry3::identity(),
                 )
             }
@@ -413,15 +416,6 @@ pub fn build_dh(
         e.at_line(at.and_then(line))
     })?;
     Ok(b)
-}
-
-impl DhRow {
-    fn span_of_err(&self, e: &ModelError) -> Option<std::ops::Range<usize>> {
-        match e {
-            ModelError::Invalid { field, .. } => self.span_of(field),
-            _ => None,
-        }
-    }
 }
 
 #[cfg(test)]

@@ -485,8 +485,9 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
             joint,
             "inertia",
             format!(
-                "violates the triangle inequality (principal moments {a:.3e}, {bb:.3e}, {c:.3e}); \
-                 `skip_triangle_inequality = true` in a robot file accepts such data"
+                "violates the triangle inequality (principal moments {a:.3e}, {bb:.3e}, {c:.3e}); to accept \
+                 such data: `skip_triangle_inequality = true` in the robot file, or \
+                 <torqueloop skip_triangle_inequality=\"true\"/> in the URDF"
             ),
         ));
     }
@@ -495,7 +496,7 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
 
 /// 1-based line number of byte `offset` in `text` (loaders turn parser spans
 /// into `file:line` with it). Offsets past the end give the last line.
-pub(crate) fn line_at(text: &str, offset: usize) -> usize {
+pub fn line_at(text: &str, offset: usize) -> usize {
     let end = offset.min(text.len());
     text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
 }

@@ -500,17 +500,10 @@ mod tests {
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).expect("configs/robots exists") {
             let path = entry.unwrap().path();
-            let ext = path.extension().and_then(|e| e.to_str());
-            if path.ends_with("puma560.urdf") {
-                // Loads through puma560_urdf.toml, which accepts its data.
-                let e = load_model(&path).unwrap_err().to_string();
-                assert!(
-                    e.contains("puma560.urdf:")
-                        && e.contains("link3: inertia: violates the triangle"),
-                    "{e}"
-                );
-                assert!(e.contains("skip_triangle_inequality"), "{e}");
-            } else if matches!(ext, Some("toml" | "urdf")) {
+            if matches!(
+                path.extension().and_then(|e| e.to_str()),
+                Some("toml" | "urdf")
+            ) {
                 let m = load_model(&path).unwrap_or_else(|e| panic!("{e}"));
                 assert!(m.dof() > 0);
                 n += 1;
@@ -518,20 +511,20 @@ mod tests {
         }
         assert!(
             n >= 8,
-            "expected the robots as .toml and .urdf, found {n} loadable files"
+            "expected the four robots as .toml and .urdf, found {n} files"
         );
         let expect = [
-            ("planar2r", 2, "tip", [0.0, -9.81, 0.0]),
-            ("panda", 7, "panda_link8", [0.0, 0.0, -9.81]),
-            ("ur5", 6, "tool0", [0.0, 0.0, -9.81]),
-            ("puma560", 6, "dh_frame_6", [0.0, 0.0, -9.81]),
-            ("puma560_urdf", 6, "dh_frame_6", [0.0, 0.0, -9.81]),
+            ("planar2r.toml", 2, "tip", [0.0, -9.81, 0.0]),
+            ("panda.toml", 7, "panda_link8", [0.0, 0.0, -9.81]),
+            ("ur5.toml", 6, "tool0", [0.0, 0.0, -9.81]),
+            ("puma560.toml", 6, "dh_frame_6", [0.0, 0.0, -9.81]),
+            ("puma560.urdf", 6, "dh_frame_6", [0.0, 0.0, -9.81]),
         ];
-        for (robot, dof, ee, g) in expect {
-            let m = load_model(&dir.join(format!("{robot}.toml"))).unwrap();
+        for (file, dof, ee, g) in expect {
+            let m = load_model(&dir.join(file)).unwrap();
             assert_eq!(
                 (m.name.as_str(), m.dof()),
-                (robot.trim_end_matches("_urdf"), dof)
+                (file.split('.').next().unwrap(), dof)
             );
             assert_eq!(m.frames[m.ee_frame].name, ee);
             assert_eq!(m.gravity, Vector3::from(g));
@@ -544,11 +537,8 @@ mod tests {
                 .all(|j| j.friction.viscous > 0.0 && j.friction.coulomb > 0.0)
         );
         let puma = load_model(&dir.join("puma560.toml")).unwrap();
-        assert!((puma.joints[0].friction.viscous - 5.802).abs() < 1e-12);
-        assert_eq!(
-            puma.joints[0].friction.static_coulomb,
-            puma.joints[0].friction.coulomb
-        );
+        let f = puma.joints[0].friction;
+        assert!((f.viscous - 5.802).abs() < 1e-12 && f.static_coulomb == f.coulomb);
     }
 
     #[test]
@@ -560,63 +550,74 @@ mod tests {
             };
             let text = std::fs::read_to_string(&path).unwrap();
             let source = path.display().to_string();
-            let b = crate::model::urdf::load_urdf_str_with(&text, &source, robot == "puma560");
-            let m = b.and_then(|b| b.build()).unwrap_or_else(|e| panic!("{e}"));
+            let load = |skip| crate::model::urdf::load_urdf_str_with(&text, &source, skip);
+            if robot == "puma560" {
+                // the shared URDF lacks our extension element: strict loading
+                // rejects its link 3, and says how to accept it
+                let e = load(false).unwrap_err().to_string();
+                assert!(
+                    e.contains("link3: inertia: violates the triangle inequality"),
+                    "{e}"
+                );
+                assert!(e.contains("skip_triangle_inequality"), "{e}");
+            }
+            let m = load(robot == "puma560")
+                .and_then(|b| b.build())
+                .unwrap_or_else(|e| panic!("{e}"));
             compare(&m, &r, all_frames(false));
         }
     }
 
     #[test]
     fn shipped_robot_files_equal_the_reference_json() {
-        // (robot file, reference); the three URDF robots use the URDFs
-        // written by tools/gen_urdf.py, puma560.toml is the DH table.
+        // The URDFs are those written by tools/gen_urdf.py; puma560.toml is
+        // the DH table (no velocity/effort limits, only the DH frames).
+        let dh = Check {
+            velocity_effort: false,
+            frames: Some(|n| n.starts_with("dh_frame_")),
+            ee: true,
+        };
         let files = [
-            ("planar2r", "planar2r"),
-            ("panda", "panda"),
-            ("ur5", "ur5"),
-            ("puma560_urdf", "puma560"),
-            ("puma560", "puma560"),
+            ("planar2r.toml", "planar2r", all_frames(true)),
+            ("planar2r.urdf", "planar2r", all_frames(false)),
+            ("panda.toml", "panda", all_frames(true)),
+            ("panda.urdf", "panda", all_frames(false)),
+            ("ur5.toml", "ur5", all_frames(true)),
+            ("ur5.urdf", "ur5", all_frames(false)),
+            ("puma560.toml", "puma560", dh),
+            ("puma560.urdf", "puma560", all_frames(true)),
         ];
-        for (file, robot) in files {
+        for (file, robot, check) in files {
             let Some(r) = json(robot) else { continue };
-            let m = load_model(&manifest(&format!("configs/robots/{file}.toml"))).unwrap();
-            assert_eq!(m.gravity, super::reference::vec3(&r["gravity"]), "{file}");
-            let check = match file {
-                // DH: no velocity/effort limits, only the DH frames.
-                "puma560" => Check {
-                    velocity_effort: false,
-                    frames: Some(|n| n.starts_with("dh_frame_")),
-                    ee: true,
-                },
-                _ => all_frames(true),
-            };
+            let m = load_model(&manifest(&format!("configs/robots/{file}"))).unwrap();
+            if file.ends_with(".toml") {
+                assert_eq!(m.gravity, super::reference::vec3(&r["gravity"]), "{file}");
+            }
             compare(&m, &r, check);
         }
     }
 
     #[test]
     fn dh_and_urdf_puma_agree() {
+        use super::reference::{Rng, frame_pose, pose_error};
         let dh = load_model(&manifest("configs/robots/puma560.toml")).unwrap();
-        let urdf = load_model(&manifest("configs/robots/puma560_urdf.toml")).unwrap();
-        let mut rng = super::reference::Rng(3);
+        let urdf = load_model(&manifest("configs/robots/puma560.urdf")).unwrap();
+        let mut rng = Rng(3);
         for _ in 0..20 {
             let q: Vec<f64> = (0..6).map(|_| rng.uniform(-3.0, 3.0)).collect();
             for k in 1..=6 {
                 let f = format!("dh_frame_{k}");
-                let (a, b) = (
-                    super::reference::frame_pose(&dh, &q, &f),
-                    super::reference::frame_pose(&urdf, &q, &f),
+                assert!(
+                    pose_error(&frame_pose(&dh, &q, &f), &frame_pose(&urdf, &q, &f)) < 1e-12,
+                    "{f}"
                 );
-                assert!(super::reference::pose_error(&a, &b) < 1e-12, "{f}");
             }
         }
         for (a, b) in dh.bodies.iter().zip(&urdf.bodies) {
-            assert!(
-                (a.mass - b.mass).abs()
-                    + (a.com - b.com).norm()
-                    + (a.inertia_com - b.inertia_com).norm()
-                    < 1e-12
-            );
+            let err = (a.mass - b.mass).abs()
+                + (a.com - b.com).norm()
+                + (a.inertia_com - b.inertia_com).norm();
+            assert!(err < 1e-12, "{a:?} vs {b:?}");
         }
     }
 

@@ -24,6 +24,11 @@
 //!   a tie (e.g. `tip` of the planar arm, `dh_frame_6` of the Puma 560).
 //!   Robot TOML files name it explicitly.
 //!
+//! * Extension element (ignored by other URDF readers, like `<gazebo>`):
+//!   `<torqueloop skip_triangle_inequality="true"/>` inside `<robot>` accepts
+//!   inertias that violate the triangle inequality (published Puma 560 data
+//!   do; MuJoCo's `<compiler balanceinertia>` exists for the same reason).
+//!
 //! [`load_urdf_str`] runs every check of [`ModelBuilder::build`] before it
 //! returns, so validation errors carry the line of the offending
 //! `<joint name=…>` / `<link name=…>` element.
@@ -55,13 +60,26 @@ pub fn load_urdf_str(text: &str, source: &str) -> Result<ModelBuilder, ModelErro
 }
 
 /// [`load_urdf_str`], optionally accepting inertias that violate the
-/// triangle inequality (see [`ModelBuilder::skip_triangle_inequality`]).
+/// triangle inequality (see [`ModelBuilder::skip_triangle_inequality`]);
+/// the URDF's `<torqueloop skip_triangle_inequality="true"/>` also does.
 pub fn load_urdf_str_with(
     text: &str,
     source: &str,
     skip_triangle_inequality: bool,
 ) -> Result<ModelBuilder, ModelError> {
     check_joint_types(text, source)?;
+    let mut skip_triangle_inequality = skip_triangle_inequality;
+    for (at, attrs) in start_tags(text, "torqueloop") {
+        match attribute(attrs, "skip_triangle_inequality") {
+            Some("true") => skip_triangle_inequality = true,
+            Some("false") | None => {}
+            Some(other) => {
+                let msg = format!("expected \"true\" or \"false\", found \"{other}\"");
+                let e = ModelError::invalid(source, "torqueloop", "skip_triangle_inequality", msg);
+                return Err(e.at_line(Some(line_at(text, at))));
+            }
+        }
+    }
     let robot = urdf_rs::read_from_string(text).map_err(|e| {
         let message = e.to_string();
         // RustyXML reports "Line: N, Column: M"; serde-xml-rs errors have none.
@@ -91,7 +109,7 @@ pub fn pose_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
 
 /// Attaches to a validation error the line of the element it names: the
 /// `<joint name="ITEM" …>` start tag, else the `<link name="ITEM" …>` one.
-pub fn locate(text: &str, err: ModelError) -> ModelError {
+fn locate(text: &str, err: ModelError) -> ModelError {
     let line = match &err {
         ModelError::Invalid {
             item, line: None, ..
@@ -198,7 +216,8 @@ fn link_body(link: &urdf_rs::Link, src: &str, triangle: bool) -> Result<Body, Mo
         com: Vector3::zeros(),
         inertia_com: inertia,
     };
-    check_body_with(src, &link.name, &raw, triangle)?;
+    // (positive semi-definiteness and the triangle inequality are invariant
+    // under the rotation; NaN in the origin shows up in com or inertia)
     let mut body = raw.transformed(&origin);
     if mass == 0.0 {
         body.com = Vector3::zeros();
@@ -716,6 +735,26 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("no/such.urdf: cannot read"), "{e}");
+    }
+
+    #[test]
+    fn extension_element_accepts_triangle_violations() {
+        let bad = TREE.replacen(r#"ixx="0.01""#, r#"ixx="0.1""#, 1);
+        assert!(load_urdf_str(&bad, "x.urdf").is_err());
+        let ok = bad.replacen(
+            "<robot name=\"tree\">",
+            "<robot name=\"tree\">\n<torqueloop skip_triangle_inequality=\"true\"/>",
+            1,
+        );
+        let b = load_urdf_str(&ok, "x.urdf").unwrap();
+        assert!(b.skip_triangle_inequality);
+        assert!(b.build().is_ok());
+        let typo = ok.replacen("\"true\"/>", "\"yes\"/>", 1);
+        let e = load_urdf_str(&typo, "x.urdf").unwrap_err().to_string();
+        assert!(
+            e.starts_with("x.urdf:3: torqueloop: skip_triangle_inequality: "),
+            "{e}"
+        );
     }
 
     #[test]
