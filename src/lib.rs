@@ -4,8 +4,13 @@
 //! [`model`] robot description, [`dynamics`] rigid-body algorithms,
 //! [`sim`] integrators and friction, [`trajectory`] references.
 
+pub mod config;
+pub mod control;
 pub mod dynamics;
+pub mod ipc;
 pub mod model;
+pub mod process;
+pub mod rt;
 pub mod sim;
 pub mod trajectory;
 

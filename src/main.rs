@@ -8,6 +8,9 @@ use clap::Parser;
 use torqueloop::cli::{Cli, exit_code, is_broken_pipe};
 
 fn main() -> ExitCode {
+    // iceoryx2 reports "no config file loaded" and similar notes at Warn;
+    // IOX2_LOG_LEVEL still overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     match cli.command.run() {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,11 +7,13 @@
 //! [`Command`] and one arm to [`Command::run`].
 //!
 //! Exit codes: 0 success; 2 bad input or usage (a [`BadInput`] anywhere in
-//! the error chain; clap's own usage errors exit 2 as well); 1 anything else
-//! (for example a failed write to stdout).
+//! the error chain; clap's own usage errors exit 2 as well); 3 a control
+//! loop or a child of `run` failed ([`LoopFailure`]); 1 anything else (for
+//! example a failed write to stdout).
 
 pub mod eval;
 pub mod model_cmd;
+pub mod run;
 
 use std::fmt;
 use std::path::Path;
@@ -36,6 +38,12 @@ pub enum Command {
     Model(model_cmd::ModelArgs),
     /// Evaluate dynamics and kinematics for JSON-lines states read from stdin.
     Eval(eval::EvalArgs),
+    /// Run a closed-loop experiment: plant and controller as two processes.
+    Run(run::RunArgs),
+    /// The plant process of an experiment (started by `run`).
+    Plant(run::LoopArgs),
+    /// The controller process of an experiment (started by `run`).
+    Controller(run::LoopArgs),
 }
 
 impl Command {
@@ -44,6 +52,9 @@ impl Command {
         match self {
             Command::Model(args) => model_cmd::run(args),
             Command::Eval(args) => eval::run(args),
+            Command::Run(args) => run::run(args),
+            Command::Plant(args) => run::run_plant(args),
+            Command::Controller(args) => run::run_controller(args),
         }
     }
 }
@@ -52,6 +63,20 @@ impl Command {
 pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit code for any other failure.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit code when a loop process (or a child of `run`) failed.
+pub const EXIT_LOOP_FAILED: u8 = 3;
+
+/// Marks an error as a failed control loop: exit code [`EXIT_LOOP_FAILED`].
+#[derive(Debug)]
+pub struct LoopFailure(pub String);
+
+impl fmt::Display for LoopFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LoopFailure {}
 
 /// Marks an error as the user's fault (bad file, bad flag, bad input line):
 /// the process exits with [`EXIT_BAD_INPUT`]. The message is the whole
@@ -76,6 +101,8 @@ pub fn bad_input<T>(message: impl Into<String>) -> anyhow::Result<T> {
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|e| e.is::<BadInput>()) {
         EXIT_BAD_INPUT
+    } else if err.chain().any(|e| e.is::<LoopFailure>()) {
+        EXIT_LOOP_FAILED
     } else {
         EXIT_FAILURE
     }

@@ -1,0 +1,215 @@
+//! The `[controller]` table of an experiment file and [`build_controller`].
+//!
+//! ```toml
+//! [controller]
+//! law = "opspace"          # "pd" | "pd_gravity" | "computed_torque" | "cartesian_pd" | "opspace"
+//! kp = 400.0               # one number, or a list: per joint (joint laws) / per task axis
+//! kd = 40.0                # optional, default 2√kp entry by entry
+//! orientation = true       # optional: 6-D task (default: true for spatial arms with ≥ 6 joints)
+//! damping = 0.05           # optional: DLS damping λ₀ near singularities (default 0.05)
+//! manipulability_threshold = 1e-3  # optional: w₀, damping (and flag SINGULAR) below it
+//! # Cartesian laws only:
+//! orientation_kp = 200.0   # optional: gains of the 3 rotation axes (kp then has 1 or 3 entries)
+//! orientation_kd = 28.0    # optional, default 2√orientation_kp
+//! kp_null = 10.0           # optional: null-space posture stiffness (redundant arms), default 10
+//! kd_null = 6.0            # optional, default 2√kp_null
+//! posture = [0, -0.785, 0, -2.356, 0, 1.571, 0.785]  # optional, default: q at the first tick
+//! ```
+//!
+//! Joint laws (`pd`, `pd_gravity`, `computed_torque`) take `kp`, `kd`,
+//! `orientation`, `damping` and `manipulability_threshold` (the last three
+//! matter only for the IK of a Cartesian reference); any other key is an
+//! error.
+
+use serde::{Deserialize, Serialize};
+
+use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
+use super::gains::{Gains, opt_scalar_or_list, scalar_or_list};
+use super::{
+    CartesianPd, ComputedTorque, ControlError, Controller, JointPd, OpSpace, PdGravity, Reference,
+};
+use crate::model::Model;
+
+fn default_damping() -> f64 {
+    DEFAULT_DAMPING
+}
+
+fn default_threshold() -> f64 {
+    DEFAULT_MANIPULABILITY_THRESHOLD
+}
+
+/// `[controller]` of an experiment file (module docs), tagged by `law`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "law", rename_all = "snake_case")]
+pub enum ControllerConfig {
+    /// [`JointPd`].
+    Pd(JointLawConfig),
+    /// [`PdGravity`].
+    PdGravity(JointLawConfig),
+    /// [`ComputedTorque`].
+    ComputedTorque(JointLawConfig),
+    /// [`CartesianPd`].
+    CartesianPd(TaskLawConfig),
+    /// [`OpSpace`].
+    Opspace(TaskLawConfig),
+}
+
+impl ControllerConfig {
+    /// The `law` tag, as [`Controller::name`] will report it.
+    pub fn law(&self) -> &'static str {
+        match self {
+            Self::Pd(_) => "pd",
+            Self::PdGravity(_) => "pd_gravity",
+            Self::ComputedTorque(_) => "computed_torque",
+            Self::CartesianPd(_) => "cartesian_pd",
+            Self::Opspace(_) => "opspace",
+        }
+    }
+}
+
+/// Parameters of the joint-space laws.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointLawConfig {
+    /// Per joint (or one for all) [N·m/rad; for computed torque 1/s²].
+    #[serde(deserialize_with = "scalar_or_list")]
+    pub kp: Vec<f64>,
+    /// Per joint (or one for all); default `2√kp`.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub kd: Option<Vec<f64>>,
+    /// IK of a Cartesian reference matches orientation too (default: true
+    /// for spatial arms with ≥ 6 joints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<bool>,
+    /// DLS damping `λ₀` of the IK velocity/acceleration conversion.
+    #[serde(default = "default_damping")]
+    pub damping: f64,
+    /// Manipulability `w₀` below which damping starts.
+    #[serde(default = "default_threshold")]
+    pub manipulability_threshold: f64,
+}
+
+impl JointLawConfig {
+    /// `kp` (one entry for all joints or one per joint), all else default.
+    pub fn new(kp: Vec<f64>) -> Self {
+        Self {
+            kp,
+            kd: None,
+            orientation: None,
+            damping: DEFAULT_DAMPING,
+            manipulability_threshold: DEFAULT_MANIPULABILITY_THRESHOLD,
+        }
+    }
+
+    /// The joint gains.
+    pub fn gains(&self) -> Gains {
+        Gains {
+            kp: self.kp.clone(),
+            kd: self.kd.clone(),
+        }
+    }
+}
+
+/// Parameters of the Cartesian laws.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskLawConfig {
+    /// Per task axis (or one for all): linear first, then angular;
+    /// 1 or 3 entries (linear only) when `orientation_kp` is given.
+    /// `cartesian_pd`: stiffness [N/m, N·m/rad]; `opspace`: [1/s²].
+    #[serde(deserialize_with = "scalar_or_list")]
+    pub kp: Vec<f64>,
+    /// Default `2√kp`.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub kd: Option<Vec<f64>>,
+    /// Gains of the rotation axes (6-D task only), 1 or 3 entries.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub orientation_kp: Option<Vec<f64>>,
+    /// Default `2√orientation_kp`.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub orientation_kd: Option<Vec<f64>>,
+    /// 6-D task (position and orientation); default true for spatial arms
+    /// with ≥ 6 joints, else the 3-D (2-D for planar arms) position task.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<bool>,
+    /// DLS damping `λ₀` near singularities.
+    #[serde(default = "default_damping")]
+    pub damping: f64,
+    /// Manipulability `w₀` below which damping starts (and the law leaves
+    /// the `J⁻ᵀ` path of square Jacobians).
+    #[serde(default = "default_threshold")]
+    pub manipulability_threshold: f64,
+    /// Null-space posture stiffness per joint [N·m/rad]; default 10.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub kp_null: Option<Vec<f64>>,
+    /// Null-space damping per joint; default `2√kp_null`.
+    #[serde(
+        default,
+        deserialize_with = "opt_scalar_or_list",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub kd_null: Option<Vec<f64>>,
+    /// Null-space posture (one entry per joint); default: `q` at the first
+    /// tick with a finite measurement.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub posture: Option<Vec<f64>>,
+}
+
+impl TaskLawConfig {
+    /// `kp` (one entry for all task axes or one per axis), all else
+    /// default.
+    pub fn new(kp: Vec<f64>) -> Self {
+        Self {
+            kp,
+            kd: None,
+            orientation_kp: None,
+            orientation_kd: None,
+            orientation: None,
+            damping: DEFAULT_DAMPING,
+            manipulability_threshold: DEFAULT_MANIPULABILITY_THRESHOLD,
+            kp_null: None,
+            kd_null: None,
+            posture: None,
+        }
+    }
+}
+
+/// Builds the law `cfg` names on `model` (the controller's own model, which
+/// may differ from the plant's), tracking `reference`. Joint laws convert a
+/// Cartesian reference by per-tick IK, Cartesian laws a joint reference by
+/// forward kinematics; errors name the offending `controller.*` key
+/// (`controller.kp has 6 entries, the model has 7 joints`) or the reference
+/// that cannot be used.
+pub fn build_controller(
+    cfg: &ControllerConfig,
+    model: Model,
+    reference: Reference,
+) -> Result<Box<dyn Controller>, ControlError> {
+    Ok(match cfg {
+        ControllerConfig::Pd(c) => Box::new(JointPd::new(model, reference, c)?),
+        ControllerConfig::PdGravity(c) => Box::new(PdGravity::new(model, reference, c)?),
+        ControllerConfig::ComputedTorque(c) => Box::new(ComputedTorque::new(model, reference, c)?),
+        ControllerConfig::CartesianPd(c) => Box::new(CartesianPd::new(model, reference, c)?),
+        ControllerConfig::Opspace(c) => Box::new(OpSpace::new(model, reference, c)?),
+    })
+}

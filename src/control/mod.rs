@@ -1,0 +1,310 @@
+//! Control laws: pure algorithms behind one [`Controller`] trait.
+//!
+//! The control loop calls [`Controller::compute`] once per tick inside its
+//! real-time thread with the measured joint state; the law writes the joint
+//! torques and some diagnostics into a caller-owned [`ControlOutput`].
+//! Every law owns its own [`Model`](crate::model::Model) (which may differ
+//! from the plant's: payload, scaled masses, no friction — the caller
+//! decides), a [`Data`](crate::dynamics::Data) workspace, its gains, its
+//! reference trajectory and all scratch space, so `compute` performs **no
+//! heap allocation, takes no lock, makes no system call and formats
+//! nothing** (unless a length assertion fails, which is a programming error).
+//!
+//! | law (`law = ...`)  | struct            | torque                                                           |
+//! |--------------------|-------------------|------------------------------------------------------------------|
+//! | `pd`               | [`JointPd`]       | `τ = Kp e − Kd q̇`                                               |
+//! | `pd_gravity`       | [`PdGravity`]     | `τ = Kp e + Kd ė + g(q)`                                         |
+//! | `computed_torque`  | [`ComputedTorque`]| `τ = M(q)(q̈_d + Kd ė + Kp e) + C(q, q̇) q̇ + g(q)`                 |
+//! | `cartesian_pd`     | [`CartesianPd`]   | `τ = Jᵀ(Kp e_x + Kd ė_x) + g(q)` (+ null-space posture)          |
+//! | `opspace`          | [`OpSpace`]       | `τ = Jᵀ(Λ(ẍ_d + Kd ė_x + Kp e_x) + μ + p) + (1 − Jᵀ J̄ᵀ) τ₀`       |
+//!
+//! with `e = q_d − q`, `ė = q̇_d − q̇` and the task error
+//! `e_x = [p_d − p; log(R_d Rᵀ)^∨]`, `ė_x = [ṗ_d − ṗ; ω_d − ω]`, where
+//! `[ṗ; ω] = J q̇` with `J` the world-aligned frame Jacobian of the model's
+//! end-effector frame. The orientation error is the rotation vector of
+//! `R_d Rᵀ` ([`rotation_log`](crate::dynamics::ik::rotation_log)), i.e. the
+//! rotation, in **world axes**, that carries the current orientation onto
+//! the desired one; for small errors its rate is `ω_d − ω` (the
+//! angle-axis error of Siciliano et al. §3.7.3 in world axes; the rate is
+//! exact only to first order in the error, which is what the laws assume).
+//!
+//! After the law, every controller applies the same output stage,
+//! [`sanitize_torque`]: a NaN/∞ guard that never emits a non-finite torque
+//! (flag [`NONFINITE_GUARD`]), then saturation to the model's effort limits
+//! (flag [`SATURATED`]).
+//!
+//! Joint-space laws given a Cartesian [`Reference`] convert it every tick
+//! with damped-least-squares IK warm-started from the previous solution
+//! (flag [`IK_FAILED`] when it does not converge); Cartesian laws given a
+//! joint reference convert it by forward kinematics. See [`joint`] and
+//! [`task`] for the details of each law.
+//!
+//! # Testing for allocations
+//!
+//! A counting `#[global_allocator]` can only be installed once per binary,
+//! so the zero-allocation check belongs in an integration test under
+//! `tests/` (like `tests/alloc_free.rs` for the dynamics). Everything it
+//! needs is public:
+//!
+//! ```ignore
+//! use torqueloop::control::{self, ControlOutput, ControllerConfig, Reference};
+//! let cfg: ControllerConfig = toml::from_str("law = \"opspace\"\nkp = 400")?;
+//! let mut c = control::build_controller(&cfg, model.clone(), Reference::Cartesian(traj))?;
+//! let mut out = ControlOutput::new(c.dof());
+//! c.compute(0.0, &q, &qd, &mut out); // first tick may latch the posture/IK start
+//! let n = allocations_in(|| for k in 0..100 { c.compute(k as f64 * 1e-3, &q, &qd, &mut out) });
+//! assert_eq!(n, 0);
+//! ```
+//!
+//! Inside this crate's unit tests (which cannot set a global allocator) a
+//! weaker check asserts that `compute` keeps writing into the same buffers.
+//!
+//! Sources: B. Siciliano, L. Sciavicco, L. Villani, G. Oriolo, *Robotics:
+//! Modelling, Planning and Control*, Springer 2009, ch. 8 (motion control:
+//! §8.5 centralized joint-space control, §8.6 operational-space control);
+//! J. J. Craig, *Introduction to Robotics*, 3rd ed., ch. 10 (model-based,
+//! partitioned control); O. Khatib, "A unified approach for motion and
+//! force control of robot manipulators: the operational space
+//! formulation", IEEE J. Robotics and Automation 3(1), 1987; M. Takegaki,
+//! S. Arimoto, "A new feedback method for dynamic control of manipulators",
+//! ASME J. Dyn. Syst. Meas. Control 103, 1981 (PD + gravity stability).
+
+mod config;
+mod core;
+mod gains;
+pub mod joint;
+mod linalg;
+pub mod task;
+
+#[cfg(test)]
+mod tests;
+
+use nalgebra::{DVector, UnitQuaternion, Vector3};
+use thiserror::Error;
+
+use crate::trajectory::{CartesianTrajectory, JointTrajectory};
+
+pub use config::{ControllerConfig, JointLawConfig, TaskLawConfig, build_controller};
+pub use gains::Gains;
+pub use joint::{ComputedTorque, JointPd, PdGravity};
+pub use task::{CartesianPd, OpSpace};
+
+/// [`ControlOutput::flags`] bit: at least one torque was clipped to the
+/// model's effort limit.
+pub const SATURATED: u32 = 1 << 0;
+/// [`ControlOutput::flags`] bit: the task Jacobian's manipulability is below
+/// the configured threshold (damped least squares is active).
+pub const SINGULAR: u32 = 1 << 1;
+/// [`ControlOutput::flags`] bit: the inputs or the law produced a non-finite
+/// number; the torque was replaced (gravity compensation if finite, else
+/// zeros).
+pub const NONFINITE_GUARD: u32 = 1 << 2;
+/// [`ControlOutput::flags`] bit: the per-tick IK of a Cartesian reference did
+/// not converge (the law tracked the best iterate).
+pub const IK_FAILED: u32 = 1 << 3;
+
+/// A control law, called once per tick by the real-time loop.
+///
+/// Implementations never allocate, lock or format in
+/// [`compute`](Self::compute); all buffers are sized in the constructor.
+pub trait Controller: Send {
+    /// Computes the torque for the measured state `(q, q̇)` at time `t` [s]
+    /// (the time of the reference trajectories) into `out`, which must have
+    /// been made by [`ControlOutput::new`] with [`dof`](Self::dof) joints.
+    /// Overwrites every field of `out`, including `flags`.
+    ///
+    /// # Panics
+    /// If `q`, `qd` or `out` do not have [`dof`](Self::dof) entries.
+    fn compute(&mut self, t: f64, q: &[f64], qd: &[f64], out: &mut ControlOutput);
+    /// Number of joints of the controller's model.
+    fn dof(&self) -> usize;
+    /// The law's config name (`"pd"`, `"pd_gravity"`, `"computed_torque"`,
+    /// `"cartesian_pd"`, `"opspace"`).
+    fn name(&self) -> &'static str;
+}
+
+/// Everything a controller writes per tick; preallocate once with
+/// [`ControlOutput::new`] and reuse.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlOutput {
+    /// Joint torques to apply, finite and within the effort limits.
+    pub tau: DVector<f64>,
+    /// Desired joint positions the law used: the joint reference, the IK
+    /// solution of a Cartesian reference, or (Cartesian laws tracking a
+    /// Cartesian reference) the null-space posture.
+    pub q_d: DVector<f64>,
+    /// Desired joint velocities (zero for Cartesian laws tracking a
+    /// Cartesian reference).
+    pub qd_d: DVector<f64>,
+    /// Desired end-effector position (world frame) when
+    /// [`has_x_d`](Self::has_x_d); see [`x_d`](Self::x_d).
+    pub x_d_position: Vector3<f64>,
+    /// Desired end-effector orientation when [`has_x_d`](Self::has_x_d).
+    pub x_d_orientation: UnitQuaternion<f64>,
+    /// Whether the law has a Cartesian target this tick (Cartesian laws, or
+    /// any law tracking a Cartesian reference).
+    pub has_x_d: bool,
+    /// Bit set of [`SATURATED`], [`SINGULAR`], [`NONFINITE_GUARD`],
+    /// [`IK_FAILED`].
+    pub flags: u32,
+    /// Yoshikawa manipulability `√det(J Jᵀ)` of the task rows of the
+    /// end-effector Jacobian at the measured `q` (NaN when `q` is not
+    /// finite).
+    pub manipulability: f64,
+}
+
+impl ControlOutput {
+    /// Zeroed output for `n` joints.
+    pub fn new(n: usize) -> Self {
+        Self {
+            tau: DVector::zeros(n),
+            q_d: DVector::zeros(n),
+            qd_d: DVector::zeros(n),
+            x_d_position: Vector3::zeros(),
+            x_d_orientation: UnitQuaternion::identity(),
+            has_x_d: false,
+            flags: 0,
+            manipulability: f64::NAN,
+        }
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.tau.len()
+    }
+
+    /// The desired end-effector pose, if the law has one (stored without
+    /// allocation in the `x_d_*` fields).
+    pub fn x_d(&self) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
+        self.has_x_d
+            .then_some((self.x_d_position, self.x_d_orientation))
+    }
+
+    /// Stores a desired end-effector pose.
+    pub fn set_x_d(&mut self, position: Vector3<f64>, orientation: UnitQuaternion<f64>) {
+        self.x_d_position = position;
+        self.x_d_orientation = orientation;
+        self.has_x_d = true;
+    }
+
+    /// True if every bit of `flag` is set.
+    pub fn has(&self, flag: u32) -> bool {
+        self.flags & flag == flag
+    }
+
+    /// Clears the per-tick fields (flags, x_d, manipulability).
+    pub(crate) fn begin(&mut self, n: usize) {
+        assert!(
+            self.tau.len() == n && self.q_d.len() == n && self.qd_d.len() == n,
+            "ControlOutput has {} joints, the controller has {n}",
+            self.tau.len()
+        );
+        self.flags = 0;
+        self.has_x_d = false;
+        self.manipulability = f64::NAN;
+    }
+}
+
+/// The reference a controller tracks, built by the caller from the
+/// experiment's trajectory config.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Reference {
+    /// Joint-space reference `q_d(t)` with analytic derivatives.
+    Joint(JointTrajectory),
+    /// End-effector pose reference in the world frame.
+    Cartesian(CartesianTrajectory),
+}
+
+impl Reference {
+    /// `"joint"` or `"Cartesian"` (for messages).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Joint(_) => "joint",
+            Self::Cartesian(_) => "Cartesian",
+        }
+    }
+}
+
+/// Invalid controller description (returned by the constructors and
+/// [`build_controller`]).
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum ControlError {
+    /// A per-joint or per-axis list has the wrong length, e.g.
+    /// `controller.kp has 6 entries, the model has 7 joints`.
+    #[error("controller.{field} has {got} entries, the {space} has {expected} {unit}")]
+    Count {
+        field: String,
+        got: usize,
+        expected: usize,
+        /// `"model"` or `"task space"`.
+        space: &'static str,
+        /// `"joints"` or `"axes"`.
+        unit: &'static str,
+    },
+    /// A gain is negative or not finite.
+    #[error("controller.{field}[{index}] = {value}: gains must be finite and ≥ 0")]
+    InvalidGain {
+        field: String,
+        index: usize,
+        value: f64,
+    },
+    /// Another parameter is out of range.
+    #[error("controller.{field}: {message}")]
+    InvalidParameter {
+        field: &'static str,
+        message: String,
+    },
+    /// The joint reference does not match the model.
+    #[error("the joint reference has {got} joints, the controller's model has {expected}")]
+    ReferenceDof { expected: usize, got: usize },
+    /// The law needs the other kind of reference and this one cannot be
+    /// converted for this model.
+    #[error("law `{law}` cannot use this {kind} reference: {message}")]
+    Reference {
+        law: &'static str,
+        kind: &'static str,
+        message: String,
+    },
+}
+
+/// The common output stage of every law, allocation-free.
+///
+/// 1. NaN/∞ guard: if any entry of `tau` is not finite, the whole vector is
+///    replaced by `fallback` (gravity compensation `g(q)`) when that is
+///    given and entirely finite, else by zeros, and [`NONFINITE_GUARD`] is
+///    set.
+/// 2. Saturation: each entry is clipped to `±effort[i]` (infinite limits
+///    never clip) and [`SATURATED`] is set when anything was clipped.
+///
+/// The result is always finite (limits are non-negative by model
+/// validation; a NaN limit would be treated as "no limit").
+pub fn sanitize_torque(
+    tau: &mut DVector<f64>,
+    fallback: Option<&DVector<f64>>,
+    effort: &[f64],
+    flags: &mut u32,
+) {
+    assert_eq!(tau.len(), effort.len(), "effort limits do not match tau");
+    if !all_finite(tau.as_slice()) {
+        *flags |= NONFINITE_GUARD;
+        match fallback {
+            Some(g) if g.len() == tau.len() && all_finite(g.as_slice()) => tau.copy_from(g),
+            _ => tau.fill(0.0),
+        }
+    }
+    for (t, &limit) in tau.iter_mut().zip(effort) {
+        if *t > limit {
+            *t = limit;
+            *flags |= SATURATED;
+        } else if *t < -limit {
+            *t = -limit;
+            *flags |= SATURATED;
+        }
+    }
+}
+
+/// True when every entry is finite.
+#[inline]
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}

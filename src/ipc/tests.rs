@@ -1,0 +1,330 @@
+//! IPC tests. Every test uses its own experiment name (pid + tag), so tests
+//! running in parallel, or a second `cargo test` at the same time, never see
+//! each other's services.
+
+use std::sync::{Arc, Barrier};
+use std::thread;
+
+use super::services::{SERVICE_PREFIX, ServiceNames};
+use super::*;
+use crate::rt::{WaitStrategy, now_ns};
+
+const MS: u64 = 1_000_000;
+const S: u64 = 1_000_000_000;
+
+fn experiment(tag: &str) -> String {
+    format!("t{}-{}", std::process::id(), tag)
+}
+
+fn endpoint(exp: &str, node: &str) -> Endpoint {
+    Endpoint::builder(exp).node_name(node).create().unwrap()
+}
+
+fn state(seq: u64) -> StateMsg {
+    let mut s = StateMsg::with_dof(2).unwrap();
+    s.seq = seq;
+    s.t_plant = seq as f64 * 1e-3;
+    s.set_q(&[seq as f64, -(seq as f64)]).unwrap();
+    s
+}
+
+#[test]
+fn experiment_name_validation() {
+    assert!(validate_experiment_name("pd_sweep-01").is_ok());
+    assert!(validate_experiment_name(&"a".repeat(64)).is_ok());
+    for bad in ["", "a/b", "with space", "ünï", "x.y", "semi;colon"] {
+        assert!(
+            matches!(
+                validate_experiment_name(bad),
+                Err(IpcError::InvalidExperimentName { .. })
+            ),
+            "{bad:?} accepted"
+        );
+    }
+    assert!(validate_experiment_name(&"a".repeat(65)).is_err());
+    assert!(Endpoint::builder("no/slash").create().is_err());
+}
+
+#[test]
+fn service_names() {
+    let n = ServiceNames::for_experiment("exp1").unwrap();
+    assert_eq!(n.state, format!("{SERVICE_PREFIX}/exp1/state"));
+    assert_eq!(n.command, "torqueloop/exp1/command");
+    assert_eq!(n.state_event, "torqueloop/exp1/state_event");
+    assert_eq!(n.command_event, "torqueloop/exp1/command_event");
+}
+
+/// Plant and controller in two threads (each with its own node, like two
+/// processes), lockstep: the plant publishes state k and waits for the
+/// answer to k; the controller answers every state until FINAL.
+fn round_trip(tag: &str, strategy: WaitStrategy) {
+    const N: u64 = 100;
+    let exp = experiment(tag);
+    let ready = Arc::new(Barrier::new(2));
+
+    let controller = {
+        let exp = exp.clone();
+        let ready = ready.clone();
+        thread::spawn(move || {
+            let ep = endpoint(&exp, "controller");
+            let (states, commands) = ep.controller_ports().unwrap();
+            ready.wait();
+            let mut answered = 0u64;
+            loop {
+                let now = now_ns();
+                match states.wait(strategy, now + 50_000, now + 2 * S) {
+                    WaitOutcome::Received(s) => {
+                        assert_eq!(s.q(), &[s.seq as f64, -(s.seq as f64)]);
+                        let mut cmd = CommandMsg::answering(&s, now_ns());
+                        cmd.set_tau(&[2.0 * s.seq as f64, 1.0]).unwrap();
+                        commands.publish_now(&cmd).unwrap();
+                        answered += 1;
+                        if s.is_final() {
+                            return answered;
+                        }
+                    }
+                    other => panic!("controller: {other:?} after {answered} answers"),
+                }
+            }
+        })
+    };
+
+    let ep = endpoint(&exp, "plant");
+    let (states, commands) = ep.plant_ports().unwrap();
+    ready.wait();
+    for k in 0..N {
+        let mut s = state(k);
+        if k == N - 1 {
+            s.set_flags(state_flags::FINAL);
+        }
+        let t_pub = states.publish_now(&s).unwrap();
+        match commands.wait_for_answer(k, strategy, t_pub + 50_000, t_pub + 2 * S) {
+            WaitOutcome::Received(c) => {
+                assert_eq!(c.answers_seq, k);
+                assert_eq!(c.tau(), &[2.0 * k as f64, 1.0]);
+                assert!(c.t_state_received_ns >= t_pub);
+                assert!(c.t_sent_ns >= c.t_state_received_ns);
+            }
+            other => panic!("plant: {other:?} waiting for answer {k}"),
+        }
+    }
+    assert_eq!(controller.join().unwrap(), N);
+    assert_eq!(commands.received(), N);
+}
+
+#[test]
+fn round_trip_event() {
+    round_trip("rt-event", WaitStrategy::Event);
+}
+
+#[test]
+fn round_trip_spin() {
+    round_trip("rt-spin", WaitStrategy::Spin);
+}
+
+#[test]
+fn round_trip_hybrid() {
+    round_trip("rt-hybrid", WaitStrategy::Hybrid { margin_ns: 20_000 });
+}
+
+#[test]
+fn every_strategy_times_out_without_publisher() {
+    let ep = endpoint(&experiment("timeout"), "controller");
+    let states = ep.state_subscriber().unwrap();
+    let commands = ep.command_subscriber().unwrap();
+    for strategy in [
+        WaitStrategy::Event,
+        WaitStrategy::Spin,
+        WaitStrategy::Hybrid { margin_ns: MS },
+    ] {
+        let t0 = now_ns();
+        let out = states.wait(strategy, t0 + 2 * MS, t0 + 3 * MS);
+        assert!(out.is_timeout(), "{strategy:?}: {out:?}");
+        assert!(now_ns() >= t0 + 3 * MS);
+        assert!(
+            commands
+                .wait_for_answer_timeout(0, strategy, 2 * MS)
+                .is_timeout()
+        );
+    }
+}
+
+#[test]
+fn stop_token_terminates_every_strategy() {
+    let ep = endpoint(&experiment("stop"), "controller");
+    let states = ep.state_subscriber().unwrap();
+    ep.stop_token().request_stop();
+    for strategy in [
+        WaitStrategy::Event,
+        WaitStrategy::Spin,
+        WaitStrategy::hybrid_default(),
+    ] {
+        let now = now_ns();
+        let out = states.wait(strategy, now + S, now + 10 * S);
+        assert!(out.is_terminated(), "{strategy:?}: {out:?}");
+    }
+}
+
+#[test]
+fn stop_from_another_thread_wakes_a_blocked_event_wait() {
+    let ep = endpoint(&experiment("stop-async"), "controller");
+    let states = ep.state_subscriber().unwrap();
+    let token = ep.stop_token();
+    let stopper = thread::spawn(move || {
+        thread::sleep(std::time::Duration::from_millis(20));
+        token.request_stop();
+    });
+    let t0 = now_ns();
+    let out = states.wait_timeout(WaitStrategy::Event, 10 * S);
+    assert!(out.is_terminated(), "{out:?}");
+    assert!(now_ns() - t0 < 5 * S);
+    stopper.join().unwrap();
+}
+
+#[test]
+fn try_latest_keeps_newest_and_counts_skipped() {
+    let ep = endpoint(&experiment("latest"), "both");
+    let publisher = ep.state_publisher().unwrap();
+    let subscriber = ep.state_subscriber().unwrap();
+    assert!(subscriber.try_latest().is_none());
+    assert!(subscriber.peek().is_none());
+    for k in 0..5 {
+        publisher.publish(&state(k)).unwrap();
+    }
+    let s = subscriber.try_latest().unwrap();
+    assert_eq!(s, state(4));
+    assert_eq!(subscriber.last_skipped(), 4);
+    assert!(subscriber.try_latest().is_none());
+    assert_eq!(subscriber.peek().map(|s| s.seq), Some(4));
+    publisher.publish(&state(5)).unwrap();
+    assert_eq!(subscriber.try_latest().map(|s| s.seq), Some(5));
+    assert_eq!(subscriber.last_skipped(), 0);
+    assert_eq!(subscriber.skipped(), 4);
+    assert_eq!(subscriber.received(), 2);
+    assert_eq!(publisher.published(), 6);
+}
+
+#[test]
+fn stale_answers_are_ignored() {
+    let ep = endpoint(&experiment("stale"), "both");
+    let publisher = ep.command_publisher().unwrap();
+    let subscriber = ep.command_subscriber().unwrap();
+    let answer = |seq: u64| {
+        let mut c = CommandMsg::with_dof(1).unwrap();
+        c.answers_seq = seq;
+        c.tau[0] = seq as f64;
+        c
+    };
+    publisher.publish(&answer(1)).unwrap();
+    assert!(subscriber.try_receive_answer(2).is_none());
+    assert_eq!(subscriber.ignored(), 1);
+    // Consumed: asking for 1 now finds nothing new.
+    assert!(subscriber.try_receive_answer(1).is_none());
+    publisher.publish(&answer(2)).unwrap();
+    assert_eq!(
+        subscriber.try_receive_answer(2).map(|c| c.tau[0]),
+        Some(2.0)
+    );
+    assert!(subscriber.try_receive_answer(2).is_none());
+    let out = subscriber.wait_for_answer_timeout(3, WaitStrategy::Spin, MS);
+    assert!(out.is_timeout());
+}
+
+#[test]
+fn experiments_are_isolated() {
+    let a = endpoint(&experiment("iso-a"), "a");
+    let b = endpoint(&experiment("iso-b"), "b");
+    let pub_a = a.state_publisher().unwrap();
+    let sub_a = a.state_subscriber().unwrap();
+    let sub_b = b.state_subscriber().unwrap();
+    pub_a.publish(&state(42)).unwrap();
+    assert_eq!(sub_a.try_latest().map(|s| s.seq), Some(42));
+    assert!(sub_b.try_latest().is_none());
+    assert!(sub_b.wait_timeout(WaitStrategy::Event, 2 * MS).is_timeout());
+    assert_eq!(a.state_writers(), 1);
+    assert_eq!(b.state_writers(), 0);
+    assert_eq!(a.state_readers(), 1);
+    assert_eq!(b.state_readers(), 1);
+}
+
+#[test]
+fn late_subscriber_gets_latest_state_but_no_old_command() {
+    let exp = experiment("late");
+    let plant = endpoint(&exp, "plant");
+    let states = plant.state_publisher().unwrap();
+    states.publish(&state(6)).unwrap();
+    states.publish(&state(7)).unwrap();
+    let controller = endpoint(&exp, "controller");
+    let commands = controller.command_publisher().unwrap();
+    commands
+        .publish(&CommandMsg::answering(&state(7), 0))
+        .unwrap();
+
+    let recorder = endpoint(&exp, "recorder");
+    let late_states = recorder.state_subscriber().unwrap();
+    let late_commands = recorder.command_subscriber().unwrap();
+    assert_eq!(late_states.try_latest().map(|s| s.seq), Some(7));
+    assert_eq!(late_states.last_skipped(), 0);
+    // A command published before subscribing belongs to the past.
+    assert!(late_commands.try_receive_answer(7).is_none());
+    assert_eq!(late_commands.peek().map(|c| c.answers_seq), Some(7));
+}
+
+#[test]
+fn one_writer_per_data_service() {
+    let exp = experiment("writers");
+    let a = endpoint(&exp, "plant-a");
+    let b = endpoint(&exp, "plant-b");
+    let _states = a.state_publisher().unwrap();
+    assert!(matches!(
+        b.state_publisher(),
+        Err(IpcError::WriterExists { .. })
+    ));
+    // Readers are not limited to one.
+    let _r1 = a.state_subscriber().unwrap();
+    let _r2 = b.state_subscriber().unwrap();
+}
+
+#[test]
+fn restarted_writer_is_seen_as_new() {
+    let exp = experiment("restart");
+    let reader_ep = endpoint(&exp, "controller");
+    let states = reader_ep.state_subscriber().unwrap();
+    {
+        let plant = endpoint(&exp, "plant");
+        let p = plant.state_publisher().unwrap();
+        p.publish(&state(10)).unwrap();
+        assert_eq!(states.try_latest().map(|s| s.seq), Some(10));
+    }
+    // The plant restarts (new writer, counting from 1 again).
+    let plant = endpoint(&exp, "plant");
+    let p = plant.state_publisher().unwrap();
+    p.publish(&state(0)).unwrap();
+    assert_eq!(states.try_latest().map(|s| s.seq), Some(0));
+    assert_eq!(states.last_skipped(), 0);
+}
+
+#[test]
+fn endpoint_without_events_degrades_to_spinning() {
+    let exp = experiment("noevents");
+    let ep = Endpoint::builder(&exp).events(false).create().unwrap();
+    let publisher = ep.state_publisher().unwrap();
+    let subscriber = ep.state_subscriber().unwrap();
+    assert!(!subscriber.has_events());
+    assert!(
+        subscriber
+            .wait_timeout(WaitStrategy::Event, MS)
+            .is_timeout()
+    );
+    publisher.publish(&state(3)).unwrap();
+    let got = subscriber.wait_timeout(WaitStrategy::Event, S).received();
+    assert_eq!(got.map(|s| s.seq), Some(3));
+}
+
+#[test]
+fn endpoint_installs_termination_handler() {
+    let _ep = endpoint(&experiment("sig"), "sig");
+    assert!(termination::termination_handler_installed());
+    // Never set by the tests (it is process-wide).
+    assert!(!termination_requested());
+}

@@ -1,0 +1,7 @@
+//! The loops that wire the rooms together: plant, controller and the
+//! launcher.
+
+pub mod core;
+pub mod loops;
+
+pub use core::{ControllerCore, PlantCore, Summary, TrackingStats, run_lockstep_in_process};
