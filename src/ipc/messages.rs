@@ -14,13 +14,14 @@
 //! # Why plain old data
 //!
 //! Both types are `#[repr(C)]`, `Copy`, fixed-size and contain no pointers,
-//! so iceoryx2 can hand them across processes zero-copy: the publisher loans
-//! a slot in shared memory, writes the value in place and sends an offset;
-//! the subscriber reads the same memory. No serialization, no allocation,
-//! and the layout is identical in every process built from this crate.
-//! The explicit `type_name` is what iceoryx2 compares (together with size
-//! and alignment) when a process opens the service, so both sides must agree
-//! on it; it does not depend on the Rust module path.
+//! so they can live in iceoryx2 shared memory as they are: the publisher
+//! copies the value straight into a slot mapped by every process, the
+//! subscriber copies it out. No serialization, no allocation, and the layout
+//! is identical in every process built from this crate (asserted by the
+//! tests). `ZeroCopySend` with an explicit `type_name` is iceoryx2's marker
+//! for such types; it compares the type name (of the slot wrapping the
+//! message, see `services`) together with size and alignment when a process
+//! attaches, independent of the Rust module path.
 //!
 //! Arrays have room for [`MAX_DOF`] joints; only the first `dof` entries are
 //! meaningful and the rest are kept at zero. There is no padding anywhere

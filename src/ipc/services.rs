@@ -316,14 +316,18 @@ impl EndpointBuilder {
         let names = ServiceNames::for_experiment(&self.experiment)?;
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| setup_err(format!("node name {:?}", self.node_name), e))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .create::<Svc>()
-            .map_err(|e| setup_err("node creation", e))?;
-
         // Nodes of crashed runs keep their ports (e.g. the one writer of a
         // blackboard) registered until someone removes them; do it before
-        // opening anything.
+        // opening anything. iceoryx2 would do it silently inside
+        // `NodeBuilder::create`; it is switched off there so that the
+        // explicit call below can report what it removed.
+        let mut config = iceoryx2::config::Config::global_config().clone();
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .create::<Svc>()
+            .map_err(|e| setup_err("node creation", e))?;
         let state = node.try_cleanup_dead_nodes();
         let startup_cleanup = CleanupReport {
             cleaned: state.cleanups,

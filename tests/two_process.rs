@@ -1,0 +1,50 @@
+//! `torqueloop run` with real processes and real iceoryx2 services: a short
+//! realtime run and a lockstep run, checking ticks and exit codes.
+
+mod common;
+
+use std::process::Command;
+
+fn torqueloop(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_torqueloop"))
+        .args(args)
+        .current_dir(std::env::temp_dir())
+        .output()
+        .expect("torqueloop runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn ticks(stdout: &str) -> u64 {
+    let line = stdout.lines().find(|l| l.starts_with("plant: ") && l.contains(" ticks")).expect("plant summary line");
+    line["plant: ".len()..].split_whitespace().next().and_then(|t| t.parse().ok()).expect("tick count")
+}
+
+#[test]
+fn realtime_run_of_two_processes() {
+    let exp = common::repo_path("configs/puma560_pd_gravity.toml");
+    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--clock", "realtime", "--duration", "0.3"]);
+    assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
+    assert_eq!(ticks(&out), 300, "{out}");
+    assert!(out.contains("run: plant exit code 0, controller exit code 0"), "{out}");
+    assert!(out.contains("wake-up lateness"), "{out}");
+}
+
+#[test]
+fn lockstep_run_of_two_processes() {
+    let exp = common::repo_path("configs/planar2r_circle_computed_torque.toml");
+    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--duration", "1.5", "--rate", "2000"]);
+    assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
+    assert_eq!(ticks(&out), 3000, "{out}");
+    assert!(out.contains("0 missed commands"), "{out}");
+}
+
+#[test]
+fn bad_experiment_exits_2_and_names_the_file() {
+    let (code, _out, err) = torqueloop(&["run", "/nonexistent/exp.toml"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("/nonexistent/exp.toml"), "{err}");
+}
