@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The project's test command (README "Tests"): builds and runs every test.
+# The project's test command (README "Tests"): builds and runs every test
+# (unit, integration, multi-process) and runs each benchmark once as a test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-command -v cargo >/dev/null || { echo "cargo not found: install Rust (https://rustup.rs) first" >&2; exit 1; }
 cargo test --locked --all-targets

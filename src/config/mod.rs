@@ -447,8 +447,27 @@ impl Experiment {
         // Build the reference and the controller once now, so that every
         // mistake in them is reported at load time with its key.
         exp.build_controller().map_err(|e| match e {
-            BuildError::Trajectory(t) => err(&["trajectory"], t.to_string()),
-            BuildError::Control(c) => err(&["controller"], c.to_string()),
+            BuildError::Trajectory(t) => {
+                let section = if matches!(exp.trajectory, TrajectorySection::Joint(_)) { "joint" } else { "cartesian" };
+                let mut e = err(&["trajectory", section], t.to_string());
+                if let ConfigError::Invalid { key, .. } = &mut e {
+                    *key = "trajectory".into();
+                }
+                e
+            }
+            BuildError::Control(c) => {
+                let field = match &c {
+                    ControlError::Count { field, .. } | ControlError::InvalidGain { field, .. } => Some(field.as_str()),
+                    ControlError::InvalidParameter { field, .. } => Some(*field),
+                    _ => None,
+                };
+                let mut e = err(&["controller", field.unwrap_or("law")], c.to_string());
+                if let ConfigError::Invalid { key, .. } = &mut e {
+                    // the message already says `controller.<field>`
+                    *key = "controller".into();
+                }
+                e
+            }
         })?;
         Ok(exp)
     }
@@ -539,6 +558,67 @@ pub fn key_line(text: &str, path: &[&str]) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const GOOD: &str = r#"[experiment]
+name = "t"
+robot = "robots/planar2r.toml"
+rate_hz = 1000.0
+duration = 1.0
+clock = "lockstep"
+q0 = [0.0, 1.5]
+
+[controller]
+law = "pd_gravity"
+kp = 100.0
+
+[trajectory.joint]
+type = "hold"
+"#;
+
+    fn load(text: &str) -> Result<Experiment, ConfigError> {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/test_experiment.toml");
+        Experiment::from_str(text, &path, &Overrides::default())
+    }
+
+    #[test]
+    fn the_good_experiment_loads() {
+        let e = load(GOOD).unwrap();
+        assert_eq!(e.ticks, 1000);
+        assert_eq!(e.period_ns, 1_000_000);
+        assert!(!e.declares_model_mismatch());
+    }
+
+    #[test]
+    fn bad_experiments_name_file_line_and_key() {
+        // (replace, with, expected line, expected text)
+        let cases: &[(&str, &str, usize, &str)] = &[
+            ("rate_hz = 1000.0", "rate_hz = -5.0", 4, "experiment.rate_hz"),
+            ("rate_hz = 1000.0", "rate_hz = 50000.0", 4, "supported range"),
+            ("rate_hz = 1000.0", "rate_hz = \"fast\"", 4, "invalid type"),
+            ("duration = 1.0", "duration = 0.0", 5, "experiment.duration"),
+            ("duration = 1.0", "duration = 1.0\nspeed = 3", 6, "unknown field"),
+            ("q0 = [0.0, 1.5]", "q0 = [0.0]", 7, "has 1 entries, the robot has 2 joints"),
+            ("q0 = [0.0, 1.5]", "q0 = [0.0, nan]", 7, "finite"),
+            ("name = \"t\"", "name = \"a/b\"", 2, "experiment.name"),
+            ("robot = \"robots/planar2r.toml\"", "robot = \"robots/none.toml\"", 3, "cannot read robot file"),
+            ("clock = \"lockstep\"", "clock = \"sometimes\"", 6, "unknown variant"),
+            ("kp = 100.0", "kp = [100.0, 1.0, 2.0]", 11, "has 3 entries"),
+            ("law = \"pd_gravity\"", "law = \"magic\"", 10, "unknown variant"),
+            ("[trajectory.joint]\ntype = \"hold\"", "[trajectory]", 13, "exactly one of"),
+            ("type = \"hold\"\n", "type = \"hold\"\n[realtime]\nplant_core = 64\n", 16, "core 64 does not exist"),
+            ("type = \"hold\"\n", "type = \"hold\"\n[plant]\nsubsteps = 0\n", 16, "plant.substeps"),
+            ("type = \"hold\"\n", "type = \"hold\"\n[plant.payload]\nmass = 1.0\nframe = \"hand\"\n", 15, "unknown frame"),
+            ("type = \"hold\"\n", "type = \"hold\"\n[controller_model]\nmass_scale = -1.0\n", 16, "controller_model.mass_scale"),
+        ];
+        for (from, to, line, text) in cases {
+            assert!(GOOD.contains(from), "{from}");
+            let bad = GOOD.replacen(from, to, 1);
+            let e = load(&bad).err().unwrap_or_else(|| panic!("accepted: {to}")).to_string();
+            let want = format!("test_experiment.toml:{line}");
+            assert!(e.contains(&want), "{to:?}: {e:?} lacks {want}");
+            assert!(e.contains(text), "{to:?}: {e:?} lacks {text:?}");
+        }
+    }
 
     #[test]
     fn key_line_finds_nested_keys() {

@@ -10,9 +10,9 @@
 //!   With a moving reference we damp the velocity *error* `ė` rather than
 //!   `q̇`, which removes the velocity lag of the classic form; stability of
 //!   tracking is then no longer guaranteed by the set-point proof, but it
-//!   is the usual choice in practice.
+//!   is a common choice in practice.
 //! * [`ComputedTorque`]: `τ = M(q)(q̈_d + Kd ė + Kp e) + C(q, q̇) q̇ + g(q)`
-//!   (inverse dynamics control, Siciliano et al. §8.5 (8.57); Craig ch. 10,
+//!   (inverse dynamics control, Siciliano et al. §8.5; Craig ch. 10,
 //!   the model-based partitioned controller `τ = α τ' + β`). With an exact
 //!   model the error obeys `ë + Kd ė + Kp e = 0` on every joint, hence
 //!   the default `Kd = 2√Kp` (critical damping).
@@ -23,7 +23,7 @@
 //! on the first tick), with at most [`IK_MAX_ITERATIONS`] iterations;
 //! [`IK_FAILED`] is set when it does not converge. Velocity and
 //! acceleration follow from the differential kinematics
-//! (Siciliano et al. §3.5, (3.98)): `q̇_d = J# ẋ_d`,
+//! (Siciliano et al. ch. 3): `q̇_d = J# ẋ_d`,
 //! `q̈_d = J# (ẍ_d − J̇(q_d, q̇_d) q̇_d)` with the (damped) pseudo-inverse
 //! `J# = Jᵀ(J Jᵀ + λ² 1)⁻¹` at `q_d`, which is `J⁻¹` for square, well
 //! conditioned `J` (`λ = 0` above the manipulability threshold). For

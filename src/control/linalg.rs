@@ -59,7 +59,7 @@ pub(crate) fn mul_add2(
 }
 
 /// Damped least squares `out = Jᵀ (J Jᵀ + λ² 1)⁻¹ x` on the first `k`
-/// rows (Siciliano et al. (3.59) with damping; `λ = 0` is the right
+/// rows (the damped pseudo-inverse of [`ik_dls`](crate::dynamics::ik::ik_dls); `λ = 0` is the right
 /// pseudo-inverse, `J⁻¹` for square `J`). `false` (and `out` untouched)
 /// when the k×k system is not positive definite.
 pub(crate) fn dls_solve(

@@ -25,7 +25,7 @@
 //! `R_d Rᵀ` ([`rotation_log`](crate::dynamics::ik::rotation_log)), i.e. the
 //! rotation, in **world axes**, that carries the current orientation onto
 //! the desired one; for small errors its rate is `ω_d − ω` (the
-//! angle-axis error of Siciliano et al. §3.7.3 in world axes; the rate is
+//! angle-axis orientation error of Siciliano et al. §3.7, in world axes; the rate is
 //! exact only to first order in the error, which is what the laws assume).
 //!
 //! After the law, every controller applies the same output stage,

@@ -9,13 +9,13 @@
 //! `ė_x = ẋ_d − J q̇` with the world-aligned `ω` of `J q̇`.
 //!
 //! * [`CartesianPd`]: `τ = Jᵀ(Kp e_x + Kd ė_x) + g(q)` (Siciliano et al.
-//!   §8.6.2, PD control with gravity compensation in the operational space,
+//!   §8.6, PD control with gravity compensation in the operational space,
 //!   there with `−Kd ẋ`; for a set-point `ẋ_d = 0` both are the same, with a
 //!   moving reference we damp the velocity error, as for
 //!   [`PdGravity`](super::PdGravity)). Gains are a Cartesian stiffness
 //!   [N/m, N·m/rad] and damping.
 //! * [`OpSpace`]: `F = Λ(ẍ_d + Kd ė_x + Kp e_x) + μ + p`,
-//!   `τ = Jᵀ F + (1 − Jᵀ J̄ᵀ) τ₀` (Khatib 1987; Siciliano et al. §8.6.3,
+//!   `τ = Jᵀ F + (1 − Jᵀ J̄ᵀ) τ₀` (Khatib 1987; Siciliano et al. §8.6,
 //!   inverse dynamics control in the operational space) with the
 //!   operational-space inertia `Λ = (J M⁻¹ Jᵀ)⁻¹`, the bias `μ` and gravity
 //!   `p = J̄ᵀ g` from [`operational_space`], the dynamically consistent
@@ -27,7 +27,7 @@
 //! **Singularities.** Let `w = √det(J Jᵀ)` (task rows, at the measured `q`)
 //! and `w₀` the configured `manipulability_threshold`.
 //! * Square `J` (`n = k`) with `w ≥ w₀`: `J⁻ᵀ` is used directly, i.e. the
-//!   `Λ = J⁻ᵀ M J⁻¹` path (Craig (6.100), [`lambda_square`]): then
+//!   `Λ = J⁻ᵀ M J⁻¹` path (Craig's `M_x`, see [`lambda_square`]): then
 //!   `μ = J⁻ᵀ C q̇ − Λ J̇ q̇` and `p = J⁻ᵀ g`, so
 //!   `τ = Jᵀ F = M J⁻¹(ẍ* − J̇ q̇) + C q̇ + g` with `ẍ* = ẍ_d + Kd ė_x + Kp e_x`,
 //!   computed with one LU solve of `J` and no inversion of `J M⁻¹ Jᵀ`.

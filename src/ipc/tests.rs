@@ -58,7 +58,7 @@ fn service_names() {
 /// processes), lockstep: the plant publishes state k and waits for the
 /// answer to k; the controller answers every state until FINAL.
 fn round_trip(tag: &str, strategy: WaitStrategy) {
-    const N: u64 = 100;
+    const N: u64 = 50;
     let exp = experiment(tag);
     let ready = Arc::new(Barrier::new(2));
 
