@@ -48,3 +48,14 @@ fn bad_experiment_exits_2_and_names_the_file() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("/nonexistent/exp.toml"), "{err}");
 }
+
+#[test]
+fn realtime_run_at_10_khz() {
+    // Timing is not asserted (noisy machines); the run must complete every
+    // tick and report its misses rather than fail.
+    let exp = common::repo_path("configs/ur5_cartesian_pd.toml");
+    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--clock", "realtime", "--rate", "10000", "--duration", "0.2"]);
+    assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
+    assert_eq!(ticks(&out), 2000, "{out}");
+    assert!(out.contains("missed commands"), "{out}");
+}
