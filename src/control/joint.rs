@@ -17,7 +17,7 @@
 //!   model the error obeys `ë + Kd ė + Kp e = 0` on every joint, hence
 //!   the default `Kd = 2√Kp` (critical damping).
 //!
-//! All three accept a Cartesian [`Reference`](super::Reference): every tick
+//! All three accept a Cartesian [`Reference`]: every tick
 //! the desired pose is converted to `q_d` by damped-least-squares IK
 //! ([`ik_dls`]) warm-started from the previous solution (the measured `q`
 //! on the first tick), with at most [`IK_MAX_ITERATIONS`] iterations;
@@ -134,7 +134,7 @@ impl JointTarget {
             *flags |= IK_FAILED;
         }
         let w = c.jacobian_at(self.r.q.as_slice());
-        if !(w >= c.threshold) {
+        if w < c.threshold || w.is_nan() {
             *flags |= SINGULAR;
         }
         let lambda = variable_damping(w, c.threshold, c.damping);

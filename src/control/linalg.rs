@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector6};
 /// ASME J. Dyn. Syst. Meas. Control 108, 1986): exact inverses away from
 /// singularities, damped least squares near them, continuous in `w`.
 pub(crate) fn variable_damping(w: f64, w0: f64, lambda0: f64) -> f64 {
-    if w >= w0 || !(w0 > 0.0) {
+    if w >= w0 || w0 <= 0.0 || w0.is_nan() {
         0.0
     } else {
         let r = 1.0 - (w / w0).max(0.0);

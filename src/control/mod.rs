@@ -108,10 +108,11 @@ pub const IK_FAILED: u32 = 1 << 3;
 /// Implementations never allocate, lock or format in
 /// [`compute`](Self::compute); all buffers are sized in the constructor.
 pub trait Controller: Send {
-    /// Computes the torque for the measured state `(q, q̇)` at time `t` [s]
+    /// Computes the torque for the measured state `(q, q̇)` at time `t` (seconds)
     /// (the time of the reference trajectories) into `out`, which must have
     /// been made by [`ControlOutput::new`] with [`dof`](Self::dof) joints.
-    /// Overwrites every field of `out`, including `flags`.
+    /// Overwrites `tau`, `q_d`, `qd_d`, `flags`, `has_x_d` (and `x_d_*`
+    /// when it sets them) and `manipulability`.
     ///
     /// # Panics
     /// If `q`, `qd` or `out` do not have [`dof`](Self::dof) entries.

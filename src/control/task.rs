@@ -287,7 +287,7 @@ impl TaskCore {
         }
         let w = self.c.jacobian_at(q);
         out.manipulability = w;
-        if !(w >= self.c.threshold) {
+        if w < self.c.threshold || w.is_nan() {
             out.flags |= SINGULAR;
         }
         let k = self.k();

@@ -62,6 +62,14 @@ fn simulate(
     (q, qd)
 }
 
+/// `max_i |a_i − b_i|`.
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 fn parse(src: &str) -> ControllerConfig {
     toml::from_str(src).unwrap_or_else(|e| panic!("{e}"))
 }
@@ -130,9 +138,7 @@ fn computed_torque_with_the_exact_model_tracks_joint_trajectories() {
             );
             assert!(!out.has_x_d);
             if t > 0.25 {
-                for i in 0..q.len() {
-                    worst = worst.max((out.q_d[i] - q[i]).abs());
-                }
+                worst = worst.max(max_diff(out.q_d.as_slice(), q));
             }
         });
         eprintln!("{name}: computed torque max joint error after 0.25 s {worst:.3e} rad");
@@ -347,9 +353,7 @@ fn opspace_with_a_joint_reference_on_a_square_arm_matches_computed_torque() {
     let mut worst: f64 = 0.0;
     simulate(&model, ctrl.as_mut(), &UR5_HOME, 1.0, |_, q, _, out| {
         assert_eq!(out.flags, 0);
-        for i in 0..q.len() {
-            worst = worst.max((out.q_d[i] - q[i]).abs());
-        }
+        worst = worst.max(max_diff(out.q_d.as_slice(), q));
     });
     eprintln!("ur5 opspace from a joint reference: max joint error {worst:.3e} rad");
     assert!(worst < 1e-4, "{worst:.3e} rad");
@@ -422,9 +426,8 @@ fn saturation_clips_to_the_effort_limits() {
     let q = [0.0, 0.5, 2.0, -1.5, 0.0, 1.5, 0.0];
     ctrl.compute(0.0, &q, &[0.0; 7], &mut out);
     assert!(out.has(SATURATED));
-    for i in 0..7 {
-        let limit = model.joints[i].limits.effort;
-        let want = (1.0 - q[i]).signum() * limit;
+    for (i, (joint, qi)) in model.joints.iter().zip(q).enumerate() {
+        let want = (1.0 - qi).signum() * joint.limits.effort;
         assert_eq!(out.tau[i], want, "joint {i}");
     }
 }

@@ -32,11 +32,11 @@ def main() -> None:
         ll = c["lambda_linear"]
         vals = []
         for key in ("q", "qd", "qdd", "tau", "rnea_tau", "aba_qdd", "mass_matrix", "jacobian_lwa"):
-            vals.extend(flat(c[key]))
-        vals.append(1 if ll.get("valid", True) else 0)
+            vals.extend(repr(float(v)) for v in flat(c[key]))
+        vals.append("1" if ll.get("valid", True) else "0")  # an integer: bench.cpp reads an int
         mat = list(flat(ll["matrix"])) if ll.get("matrix") is not None else [0.0] * (m * m)
-        vals.extend(mat)
-        out.append(" ".join(repr(float(v)) for v in vals))
+        vals.extend(repr(float(v)) for v in mat)
+        out.append(" ".join(vals))
     with open(dst, "w") as f:
         f.write("\n".join(out) + "\n")
 
