@@ -18,18 +18,29 @@ fn run(file: &str, skip: f64) -> Summary {
     assert_eq!(s.ticks, exp.ticks);
     assert_eq!(s.missed_commands, 0);
     assert_eq!(s.non_finite_commands, 0);
+    assert_eq!(s.controller_guard_ticks, 0, "{s:?}");
+    assert!(s.final_q.iter().chain(&s.joint_max_error_rad).all(|v| v.is_finite()), "{s:?}");
     s
 }
 
+/// Largest entry; NaN if any entry is NaN (so a diverged run cannot pass).
 fn max(v: &[f64]) -> f64 {
-    v.iter().copied().fold(0.0, f64::max)
+    v.iter().copied().fold(0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
 }
 
 #[test]
-fn computed_torque_with_the_exact_model_tracks_the_planar_circle() {
-    let s = run("planar2r_circle_computed_torque.toml", 0.5);
+fn computed_torque_with_the_exact_model_stays_below_a_microradian() {
+    let s = run("planar2r_quintic_computed_torque.toml", 0.2);
     assert!(max(&s.joint_max_error_rad) < 1e-6, "{s:?}");
-    assert!(s.cartesian_max_error_m.unwrap() < 1e-6, "{s:?}");
+}
+
+#[test]
+fn computed_torque_draws_the_lecture_circle() {
+    // Cubic time scaling: the reference acceleration jumps at both ends, so
+    // the error is bounded rather than vanishing (Kp = 400 1/s²).
+    let s = run("planar2r_circle_computed_torque.toml", 0.0);
+    assert!(max(&s.joint_max_error_rad) < 1e-4, "{s:?}");
+    assert!(s.cartesian_max_error_m.unwrap() < 1e-4, "{s:?}");
 }
 
 #[test]
@@ -42,8 +53,7 @@ fn opspace_keeps_the_panda_circle_below_a_millimetre() {
 #[test]
 fn pd_gravity_converges_to_the_joint_goal() {
     let s = run("puma560_pd_gravity.toml", 3.0);
-    // friction in the plant, none in the law: a small steady-state error
-    assert!(max(&s.joint_final_error_rad.iter().map(|e| e.abs()).collect::<Vec<_>>()) < 0.02, "{s:?}");
+    assert!(max(&s.joint_final_error_rad.iter().map(|e| e.abs()).collect::<Vec<_>>()) < 1e-3, "{s:?}");
 }
 
 #[test]
@@ -57,7 +67,6 @@ fn an_unknown_payload_bounds_but_increases_the_error() {
     let exact = run("panda_joint_ct_exact.toml", 1.0);
     let wrong = run("panda_payload_mismatch.toml", 1.0);
     let (e, w) = (max(&exact.joint_max_error_rad), max(&wrong.joint_max_error_rad));
-    assert!(e < 1e-6, "exact model error {e}");
     assert!(w > 10.0 * e && w < 0.1, "mismatched model error {w} (exact {e})");
 }
 

@@ -347,6 +347,14 @@ impl Experiment {
         if q0.iter().any(|v| !v.is_finite()) {
             return Err(err(&["experiment", "q0"], "must be finite".into()));
         }
+        for (i, (v, j)) in q0.iter().zip(&robot.joints).enumerate() {
+            if *v < j.limits.lower || *v > j.limits.upper {
+                return Err(err(
+                    &["experiment", "q0"],
+                    format!("q0[{i}] = {v} is outside the limits [{}, {}] of joint {}", j.limits.lower, j.limits.upper, j.name),
+                ));
+            }
+        }
         let cores = std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1);
         for (key, core) in [("plant_core", raw.realtime.plant_core), ("controller_core", raw.realtime.controller_core)] {
             if let Some(c) = core {
@@ -385,10 +393,18 @@ impl Experiment {
             plant.friction = f;
         }
         if let Some(l) = rp.limits {
-            if !(l.stiffness.is_finite() && l.stiffness >= 0.0 && l.damping.is_finite() && l.damping >= 0.0) {
-                return Err(err(&["plant", "limits"], "stiffness and damping must be finite and ≥ 0".into()));
+            if !(l.natural_frequency_hz.is_finite() && l.natural_frequency_hz > 0.0 && l.damping_ratio.is_finite() && l.damping_ratio >= 0.0) {
+                return Err(err(&["plant", "limits"], "natural_frequency_hz must be > 0 and damping_ratio ≥ 0".into()));
             }
             plant.limits = l;
+        }
+        let h = 1.0 / rate_hz / plant.substeps as f64;
+        let wh = 2.0 * std::f64::consts::PI * plant.limits.natural_frequency_hz * h;
+        if plant.limits.enabled && wh > 1.0 {
+            return Err(err(
+                &["plant", "limits"],
+                format!("joint stops at {} Hz are too stiff for the integration step {h:e} s (ω h = {wh:.2} > 1): raise the rate or plant.substeps, or lower natural_frequency_hz", plant.limits.natural_frequency_hz),
+            ));
         }
         let mut plant_model = robot.clone();
         if let Some(p) = &rp.payload {

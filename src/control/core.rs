@@ -3,7 +3,9 @@
 //! singularity handling parameters.
 
 use crate::dynamics::{Data, OpSpaceBlock, ReferenceFrame, frame_jacobian, manipulability};
+use crate::dynamics::friction::joint_friction;
 use crate::model::Model;
+use crate::sim::PlantFriction;
 use crate::trajectory::{CartesianReference, CartesianTrajectory};
 
 use super::ControlError;
@@ -96,6 +98,20 @@ impl Common {
 
     pub fn dof(&self) -> usize {
         self.model.dof()
+    }
+
+    /// Adds friction compensation `τ_f(q̇)` from the controller's model
+    /// (zero when the model has no friction, e.g. `[controller_model]
+    /// friction = false`), with the same smooth Coulomb/Stribeck shape as
+    /// the default plant ([`PlantFriction::default`]), so an exact model
+    /// cancels the plant's friction.
+    pub fn add_friction_compensation(&self, qd: &[f64], tau: &mut nalgebra::DVector<f64>) {
+        let shape = PlantFriction::default();
+        for (i, j) in self.model.joints.iter().enumerate() {
+            if !j.friction.is_zero() {
+                tau[i] += joint_friction(&j.friction, qd[i], shape.smoothing, shape.stribeck_velocity);
+            }
+        }
     }
 
     /// Frame Jacobian at `q` into `data.jacobian` (and forward kinematics),

@@ -217,8 +217,13 @@ impl JointCore {
         true
     }
 
-    fn finish(&self, out: &mut ControlOutput, with_gravity: bool) {
-        let fallback = with_gravity.then_some(&self.c.data.g);
+    /// Model-based laws (`with_model`) add friction compensation and fall
+    /// back to gravity compensation; then the common output stage.
+    fn finish(&self, out: &mut ControlOutput, qd: &[f64], with_model: bool) {
+        if with_model {
+            self.c.add_friction_compensation(qd, &mut out.tau);
+        }
+        let fallback = with_model.then_some(&self.c.data.g);
         sanitize_torque(&mut out.tau, fallback, &self.c.effort, &mut out.flags);
     }
 }
@@ -270,7 +275,7 @@ impl Controller for JointPd {
         for i in 0..q.len() {
             out.tau[i] = s.kp[i] * (r.q[i] - q[i]) - s.kd[i] * qd[i];
         }
-        s.finish(out, false);
+        s.finish(out, qd, false);
     }
 
     fn dof(&self) -> usize {
@@ -293,7 +298,7 @@ impl Controller for PdGravity {
         for i in 0..q.len() {
             out.tau[i] = s.kp[i] * (r.q[i] - q[i]) + s.kd[i] * (r.qd[i] - qd[i]) + g[i];
         }
-        s.finish(out, true);
+        s.finish(out, qd, true);
     }
 
     fn dof(&self) -> usize {
@@ -327,7 +332,7 @@ impl Controller for ComputedTorque {
             &data.g,
             &mut out.tau,
         );
-        s.finish(out, true);
+        s.finish(out, qd, true);
     }
 
     fn dof(&self) -> usize {

@@ -18,6 +18,9 @@
 //! | `cartesian_pd`     | [`CartesianPd`]   | `τ = Jᵀ(Kp e_x + Kd ė_x) + g(q)` (+ null-space posture)          |
 //! | `opspace`          | [`OpSpace`]       | `τ = Jᵀ(Λ(ẍ_d + Kd ė_x + Kp e_x) + μ + p) + (1 − Jᵀ J̄ᵀ) τ₀`       |
 //!
+//! Every law except `pd` adds friction compensation `τ_f(q̇)` computed
+//! from the controller's model (nothing when that model has no friction).
+//!
 //! with `e = q_d − q`, `ė = q̇_d − q̇` and the task error
 //! `e_x = [p_d − p; log(R_d Rᵀ)^∨]`, `ė_x = [ṗ_d − ṗ; ω_d − ω]`, where
 //! `[ṗ; ω] = J q̇` with `J` the world-aligned frame Jacobian of the model's

@@ -334,7 +334,9 @@ impl TaskCore {
         self.c.dof() > self.k()
     }
 
-    fn finish(&self, out: &mut ControlOutput) {
+    /// Friction compensation, then the common output stage.
+    fn finish(&self, out: &mut ControlOutput, qd: &[f64]) {
+        self.c.add_friction_compensation(qd, &mut out.tau);
         sanitize_torque(
             &mut out.tau,
             Some(&self.c.data.g),
@@ -409,7 +411,7 @@ impl Controller for CartesianPd {
             s.posture_torque(q, qd);
             s.add_null_space(&mut out.tau);
         }
-        s.finish(out);
+        s.finish(out, qd);
     }
 
     fn dof(&self) -> usize {
@@ -451,7 +453,7 @@ impl Controller for OpSpace {
                     }
                     out.tau[r] = acc;
                 }
-                s.finish(out);
+                s.finish(out, qd);
                 return;
             }
             // numerically singular after all: damped path below
@@ -464,7 +466,7 @@ impl Controller for OpSpace {
             out.flags |= SINGULAR;
             gravity(m, d, q);
             out.tau.copy_from(&d.g);
-            s.finish(out);
+            s.finish(out, qd);
             return;
         }
         let f = d.lambda * xdd + d.mu + d.p;
@@ -474,7 +476,7 @@ impl Controller for OpSpace {
             s.posture_torque(q, qd);
             s.add_null_space(&mut out.tau);
         }
-        s.finish(out);
+        s.finish(out, qd);
     }
 
     fn dof(&self) -> usize {

@@ -1,6 +1,7 @@
 //! Closed-loop tests of the control laws on the shipped robots: an RK4
 //! plant (ABA on the exact model, no friction) with the controller's torque
-//! held constant over each 1 ms step.
+//! held constant over each 1 ms step. (Closed loops with the full plant,
+//! friction included, are in `tests/closed_loop.rs`.)
 
 use std::path::Path;
 
@@ -18,9 +19,11 @@ use crate::trajectory::{
 
 const H: f64 = 1e-3;
 
+/// A shipped robot without friction: the test plant has none, so this is
+/// the exact model (friction compensation is tested separately).
 fn robot(name: &str) -> Model {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/robots/{name}.toml"));
-    load_model(&path).unwrap_or_else(|e| panic!("{e}"))
+    load_model(&path).unwrap_or_else(|e| panic!("{e}")).without_friction()
 }
 
 fn ee_pose(model: &Model, q: &[f64]) -> Isometry3<f64> {
@@ -640,4 +643,30 @@ fn compute_reuses_its_buffers() {
         before,
         (ct.buffers(), pd.buffers(), os.buffers(), out_ptrs(&out))
     );
+}
+
+#[test]
+fn model_based_laws_compensate_the_model_friction() {
+    // At rest on the set-point every feedback term vanishes: what is left
+    // is g(q) plus the friction compensation at the measured q̇.
+    let with = {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/robots/panda.toml");
+        load_model(&path).unwrap_or_else(|e| panic!("{e}"))
+    };
+    let without = with.clone().without_friction();
+    let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    let qd = [0.3, -0.2, 0.1, 0.25, 0.5, -0.4, 0.2];
+    let reference = || Reference::Joint(JointTrajectory::hold(DVector::from_column_slice(&q)).unwrap());
+    let cfg = ControllerConfig::PdGravity(JointLawConfig::new(vec![0.0]));
+    let mut a = build_controller(&cfg, with.clone(), reference()).unwrap();
+    let mut b = build_controller(&cfg, without, reference()).unwrap();
+    let (mut oa, mut ob) = (ControlOutput::new(7), ControlOutput::new(7));
+    a.compute(0.0, &q, &qd, &mut oa);
+    b.compute(0.0, &q, &qd, &mut ob);
+    let shape = crate::sim::PlantFriction::default();
+    for i in 0..7 {
+        let f = crate::dynamics::friction::joint_friction(&with.joints[i].friction, qd[i], shape.smoothing, shape.stribeck_velocity);
+        assert!(f.abs() > 0.01);
+        assert!((oa.tau[i] - ob.tau[i] - f).abs() < 1e-12, "joint {i}");
+    }
 }

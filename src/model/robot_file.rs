@@ -536,9 +536,9 @@ mod tests {
                 .iter()
                 .all(|j| j.friction.viscous > 0.0 && j.friction.coulomb > 0.0)
         );
+        // rigid-body part only (see the comment in puma560.toml)
         let puma = load_model(&dir.join("puma560.toml")).unwrap();
-        let f = puma.joints[0].friction;
-        assert!((f.viscous - 5.802).abs() < 1e-12 && f.static_coulomb == f.coulomb);
+        assert!(puma.joints.iter().all(|j| j.friction.is_zero()));
     }
 
     #[test]

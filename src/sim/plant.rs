@@ -38,24 +38,29 @@ impl Default for PlantFriction {
 }
 
 /// Joint position limits as stiff one-sided spring–dampers: past a limit by
-/// `δ`, the joint feels `τ = −K δ − D q̇` (damping only while moving further
-/// in, so the joint does not stick to the stop).
+/// `δ`, joint i feels `τ = −K_i δ − D_i q̇` (damping only while moving
+/// further in, so the joint does not stick to the stop). The stiffness is
+/// given as a natural frequency so that it stays resolvable by the
+/// integrator whatever the joint's inertia: `K_i = M_ii(q₀) ω²`,
+/// `D_i = 2 ζ M_ii(q₀) ω` with `ω = 2π f` (a wrist with 1e-4 kg m² and a
+/// shoulder with 1 kg m² both ring at `f`). Keep `ω h ≲ 1` for the
+/// integration step `h`; the experiment loader checks it.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantLimits {
     pub enabled: bool,
-    /// Stiffness K [N·m/rad or N/m].
-    pub stiffness: f64,
-    /// Damping D [N·m·s/rad or N·s/m].
-    pub damping: f64,
+    /// Natural frequency f of a joint against its stop [Hz].
+    pub natural_frequency_hz: f64,
+    /// Damping ratio ζ of the stop.
+    pub damping_ratio: f64,
 }
 
 impl Default for PlantLimits {
     fn default() -> Self {
         Self {
             enabled: true,
-            stiffness: 2000.0,
-            damping: 20.0,
+            natural_frequency_hz: 30.0,
+            damping_ratio: 0.7,
         }
     }
 }
@@ -111,6 +116,9 @@ pub struct Plant {
     pub t: f64,
     friction: DVector<f64>,
     total: DVector<f64>,
+    /// Per-joint stop stiffness K_i and damping D_i ([`PlantLimits`]).
+    limit_k: DVector<f64>,
+    limit_d: DVector<f64>,
 }
 
 impl Plant {
@@ -118,8 +126,16 @@ impl Plant {
     pub fn new(model: Model, options: PlantOptions, q0: &[f64]) -> Self {
         let n = model.dof();
         assert_eq!(q0.len(), n, "initial q has {} entries, the model has {n} joints", q0.len());
+        let mut data = Data::new(&model);
+        dynamics::crba(&model, &mut data, q0);
+        let w = 2.0 * std::f64::consts::PI * options.limits.natural_frequency_hz;
+        let mii = DVector::from_fn(n, |i, _| data.mass_matrix[(i, i)]);
+        let limit_k = mii.map(|m| m * w * w);
+        let limit_d = mii.map(|m| 2.0 * options.limits.damping_ratio * m * w);
         Self {
-            data: Data::new(&model),
+            data,
+            limit_k,
+            limit_d,
             ws: IntegratorWorkspace::new(n),
             q: DVector::from_column_slice(q0),
             qd: DVector::zeros(n),
@@ -141,6 +157,11 @@ impl Plant {
 
     pub fn options(&self) -> &PlantOptions {
         &self.options
+    }
+
+    /// Stop stiffness `K_i` of each joint ([`PlantLimits`]).
+    pub fn limit_stiffness(&self) -> &DVector<f64> {
+        &self.limit_k
     }
 
     /// Advances the plant by `dt` with `tau` held constant. A non-finite
@@ -172,11 +193,13 @@ impl Plant {
             tau_applied,
             friction,
             total,
+            limit_k,
+            limit_d,
             ..
         } = self;
         for _ in 0..options.substeps {
             options.integrator.step(q.as_mut_slice(), qd.as_mut_slice(), h, ws, |q, qd, qdd| {
-                external_torque(model, options, q, qd, friction.as_mut_slice());
+                external_torque(model, options, limit_k, limit_d, q, qd, friction.as_mut_slice());
                 for i in 0..q.len() {
                     total[i] = tau_applied[i] + friction[i];
                 }
@@ -196,7 +219,15 @@ impl Plant {
 
 /// Torques the environment adds to the motor torque: minus friction, plus
 /// the joint-limit spring–dampers.
-fn external_torque(model: &Model, options: &PlantOptions, q: &[f64], qd: &[f64], out: &mut [f64]) {
+fn external_torque(
+    model: &Model,
+    options: &PlantOptions,
+    limit_k: &DVector<f64>,
+    limit_d: &DVector<f64>,
+    q: &[f64],
+    qd: &[f64],
+    out: &mut [f64],
+) {
     let fr = &options.friction;
     let lim = &options.limits;
     for (i, j) in model.joints.iter().enumerate() {
@@ -207,10 +238,11 @@ fn external_torque(model: &Model, options: &PlantOptions, q: &[f64], qd: &[f64],
         }
         if lim.enabled {
             let (lo, hi) = (j.limits.lower, j.limits.upper);
+            let (k, d) = (limit_k[i], limit_d[i]);
             if q[i] > hi {
-                t -= lim.stiffness * (q[i] - hi) + if v > 0.0 { lim.damping * v } else { 0.0 };
+                t -= k * (q[i] - hi) + if v > 0.0 { d * v } else { 0.0 };
             } else if q[i] < lo {
-                t -= lim.stiffness * (q[i] - lo) + if v < 0.0 { lim.damping * v } else { 0.0 };
+                t -= k * (q[i] - lo) + if v < 0.0 { d * v } else { 0.0 };
             }
         }
         out[i] = t;
@@ -307,7 +339,8 @@ mod tests {
         for _ in 0..3000 {
             p.step(&[0.0, 1.0], 1e-3);
         }
-        // static balance: K δ = τ  →  δ = 1/2000
-        assert!((p.q[1] - 0.5 - 1.0 / 2000.0).abs() < 1e-4, "q2 = {}", p.q[1]);
+        // static balance: K δ = τ (the coupling to joint 1 shifts it a little)
+        let delta = 1.0 / p.limit_stiffness()[1];
+        assert!(p.q[1] > 0.5 && (p.q[1] - 0.5 - delta).abs() < 0.2 * delta, "q2 = {}, δ = {delta}", p.q[1]);
     }
 }
