@@ -3,35 +3,24 @@
 //! per call. Run: `cargo bench --bench dynamics` (add `-- panda` to filter).
 
 use std::hint::black_box;
-use std::path::PathBuf;
+
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use torqueloop::dynamics::{self, Data, OpSpaceBlock, ReferenceFrame};
-use torqueloop::model::Model;
 
 const INPUTS: usize = 1000;
 
-fn load(name: &str) -> Model {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("configs/robots/{name}.toml"));
-    torqueloop::model::robot_file::load_model(&path).unwrap_or_else(|e| panic!("{e}"))
-}
 
-/// Deterministic uniform samples (splitmix64) in `[lo, hi)`.
+/// `INPUTS` deterministic uniform samples in `[lo, hi)`, `n` each.
 fn samples(seed: u64, n: usize, lo: f64, hi: f64) -> Vec<Vec<f64>> {
-    let mut s = seed;
-    let mut next = move || {
-        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = s;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        lo + (hi - lo) * (z >> 11) as f64 / (1u64 << 53) as f64
-    };
-    (0..INPUTS).map(|_| (0..n).map(|_| next()).collect()).collect()
+    let flat = common::pseudo_random(seed, n * INPUTS, lo, hi);
+    flat.chunks(n).map(<[f64]>::to_vec).collect()
 }
 
 fn bench_robot(c: &mut Criterion, name: &str) {
-    let model = load(name);
+    let model = common::robot(name);
     let n = model.dof();
     let mut data = Data::new(&model);
     let lo: Vec<f64> = model.joints.iter().map(|j| j.limits.lower.max(-3.0)).collect();

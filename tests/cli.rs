@@ -69,15 +69,7 @@ fn assert_close(what: &str, got: &Value, want: &Value, tol: f64) {
         g.len(),
         w.len()
     );
-    let scale = w.iter().fold(1.0f64, |s, x| s.max(x.abs()));
-    let err = g
-        .iter()
-        .zip(&w)
-        .map(|(a, b)| (a - b).abs())
-        .fold(
-            0.0,
-            |m: f64, e| if e.is_nan() { f64::INFINITY } else { m.max(e) },
-        );
+    let (_, err, scale) = common::normwise_error(&g, &w);
     assert!(
         err <= tol * scale,
         "{what}: max |x − ref| = {err:.3e} > {tol:e} · {scale:.3}"

@@ -190,15 +190,7 @@ impl Report {
             );
             return self.fail(at, msg);
         }
-        let scale = want.data.iter().fold(1.0f64, |s, x| s.max(x.abs()));
-        let (mut worst, mut err) = (0, 0.0f64);
-        for (k, (g, w)) in got.data.iter().zip(&want.data).enumerate() {
-            let e = (g - w).abs();
-            // NaN never compares greater: make it the worst error.
-            if e.is_nan() || e > err {
-                (worst, err) = (k, if e.is_nan() { f64::INFINITY } else { e });
-            }
-        }
+        let (worst, err, scale) = common::normwise_error(&got.data, &want.data);
         if err > tol * scale {
             let place = if want.cols == 1 {
                 format!("[{worst}]")

@@ -34,3 +34,18 @@ pub fn pseudo_random(seed: u64, n: usize, lo: f64, hi: f64) -> Vec<f64> {
         })
         .collect()
 }
+
+/// The reference README's normwise comparison: returns `(index, error,
+/// scale)` of the largest `|got − want|` (NaN counts as infinite) with
+/// `scale = max(1, max|want|)`; the check is `error ≤ tol · scale`.
+pub fn normwise_error(got: &[f64], want: &[f64]) -> (usize, f64, f64) {
+    let scale = want.iter().fold(1.0f64, |s, x| s.max(x.abs()));
+    let (mut worst, mut err) = (0, 0.0f64);
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        let e = (g - w).abs();
+        if e.is_nan() || e > err {
+            (worst, err) = (k, if e.is_nan() { f64::INFINITY } else { e });
+        }
+    }
+    (worst, err, scale)
+}
