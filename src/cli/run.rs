@@ -189,7 +189,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
                 *slot = child.try_wait().context("waiting for a child")?;
             }
         }
-        if crate::ipc::termination_requested() && !forwarded {
+        // A signal to `run`, or one child failing, stops the other child.
+        let failed = statuses.iter().flatten().any(|s| !s.success());
+        if (crate::ipc::termination_requested() || failed) && !forwarded {
             forwarded = true;
             for (slot, child) in statuses.iter().zip([&plant, &controller]) {
                 if slot.is_none() {

@@ -31,6 +31,15 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
 /// World poses of joints and frames from the current `li_m_i` (which
 /// [`forward_kinematics`], CRBA, RNEA and ABA all leave behind).
 pub(crate) fn world_placements(data: &mut Data) {
+    joint_world_placements(data);
+    for k in 0..data.frames.len() {
+        frame_world_placement(data, k);
+    }
+}
+
+/// World poses of the joints only, from the current `li_m_i`.
+#[inline]
+pub(crate) fn joint_world_placements(data: &mut Data) {
     for i in 0..data.joints.len() {
         let li = data.li_m_i[i];
         data.o_m_i[i] = match data.joints[i].parent {
@@ -38,12 +47,30 @@ pub(crate) fn world_placements(data: &mut Data) {
             None => li,
         };
     }
-    for (k, (parent, placement)) in data.frames.iter().enumerate() {
-        data.o_m_f[k] = match parent {
-            Some(p) => data.o_m_i[*p].compose(placement),
-            None => *placement,
-        };
+}
+
+/// World pose of one frame from the current joint poses.
+#[inline]
+pub(crate) fn frame_world_placement(data: &mut Data, k: usize) {
+    let (parent, placement) = data.frames[k];
+    data.o_m_f[k] = match parent {
+        Some(p) => data.o_m_i[p].compose(&placement),
+        None => placement,
+    };
+}
+
+/// Joint poses and the pose of one frame at `q` (what the per-frame
+/// algorithms need; cheaper than [`forward_kinematics`] on models with
+/// many frames). Other frames' poses in `data.o_m_f` are left stale.
+#[inline]
+pub(crate) fn kinematics_to_frame(data: &mut Data, q: &[f64], frame: usize) {
+    let n = data.joints.len();
+    assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    for i in 0..n {
+        data.li_m_i[i] = data.joints[i].transform(q[i]);
     }
+    joint_world_placements(data);
+    frame_world_placement(data, frame);
 }
 
 /// World pose of `frame` as computed by the last [`forward_kinematics`].
@@ -52,11 +79,12 @@ pub fn frame_pose(data: &Data, frame: usize) -> Se3 {
 }
 
 /// Frame Jacobian (6×n, linear rows first) at the origin of `frame`, written
-/// to `data.jacobian` (also runs [`forward_kinematics`]). Column k of a
+/// to `data.jacobian`; also updates the joint poses and the pose of `frame`
+/// (not of the other frames). Column k of a
 /// revolute ancestor is `[a_k × (p_f − p_k); a_k]`, of a prismatic one
 /// `[a_k; 0]` (Siciliano et al. (3.30)); non-ancestors give zero columns.
-pub fn frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: usize, rf: ReferenceFrame) {
-    forward_kinematics(model, data, q);
+pub fn frame_jacobian(_model: &Model, data: &mut Data, q: &[f64], frame: usize, rf: ReferenceFrame) {
+    kinematics_to_frame(data, q, frame);
     jacobian_from_placements(data, frame, rf);
 }
 
@@ -88,8 +116,8 @@ pub(crate) fn jacobian_from_placements(data: &mut Data, frame: usize, rf: Refere
 /// joint accelerations `qdd` (without gravity); with `qdd = 0` this is the
 /// Jacobian bias `J̇ q̇` (Siciliano et al. (3.98)). Computed from the spatial
 /// velocity and acceleration of the frame (Featherstone (2.40)): the
-/// classical linear acceleration is `a_v + ω × v`. Runs
-/// [`forward_kinematics`] and fills `data.v`, `data.a`.
+/// classical linear acceleration is `a_v + ω × v`. Updates the joint
+/// poses and the pose of `frame`, and fills `data.v`, `data.a`.
 pub fn frame_classical_acceleration(
     model: &Model,
     data: &mut Data,
@@ -98,7 +126,7 @@ pub fn frame_classical_acceleration(
     qdd: Option<&[f64]>,
     frame: usize,
 ) -> Vector6<f64> {
-    forward_kinematics(model, data, q);
+    kinematics_to_frame(data, q, frame);
     for i in 0..model.dof() {
         let jc = data.joints[i];
         let li = &data.li_m_i[i];

@@ -7,7 +7,7 @@
 use nalgebra::{Matrix6, SMatrix, Vector6};
 
 use super::crba::{crba, factorize_mass_matrix, solve_factored};
-use super::kinematics::{ReferenceFrame, frame_classical_acceleration, jacobian_from_placements, world_placements};
+use super::kinematics::{ReferenceFrame, frame_classical_acceleration, frame_world_placement, jacobian_from_placements, joint_world_placements};
 use super::rnea::{coriolis, gravity};
 use super::Data;
 use crate::model::Model;
@@ -136,7 +136,8 @@ pub fn operational_space_inertia(
         return Err(OpSpaceError::MassMatrix);
     }
     // CRBA left li_m_i at q: only the world poses are missing.
-    world_placements(data);
+    joint_world_placements(data);
+    frame_world_placement(data, frame);
     jacobian_from_placements(data, frame, ReferenceFrame::LocalWorldAligned);
     lambda_from_current(data, block, damping)
 }

@@ -107,19 +107,31 @@ mod tests {
         ]
     }
 
-    #[test]
-    fn planar_rnea_equals_lagrange_euler() {
-        let m = test_models::planar2r();
-        let mut d = Data::new(&m);
-        let (q, qd, qdd) = ([0.4, -1.1], [0.7, -0.3], [1.5, 2.0]);
-        let tau = rnea(&m, &mut d, &q, &qd, &qdd).clone();
-        let r = planar_closed_form(q, qd, qdd);
-        assert!((tau[0] - r[0]).abs() < 1e-12 && (tau[1] - r[1]).abs() < 1e-12, "{tau} vs {r:?}");
-        let g = gravity(&m, &mut d, &q).clone();
-        let c = coriolis(&m, &mut d, &q, &qd).clone();
-        let r0 = planar_closed_form(q, qd, [0.0; 2]);
-        for k in 0..2 {
-            assert!((g[k] + c[k] - r0[k]).abs() < 1e-12);
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+        /// Property: RNEA on the planar arm equals the Lagrange–Euler closed
+        /// form, and g + C q̇ equals it at q̈ = 0.
+        #[test]
+        fn planar_rnea_equals_lagrange_euler(
+            q0 in -3.2..3.2f64, q1 in -3.2..3.2f64,
+            v0 in -3.0..3.0f64, v1 in -3.0..3.0f64,
+            a0 in -10.0..10.0f64, a1 in -10.0..10.0f64,
+        ) {
+            let m = test_models::planar2r();
+            let mut d = Data::new(&m);
+            let (q, qd, qdd) = ([q0, q1], [v0, v1], [a0, a1]);
+            let tau = rnea(&m, &mut d, &q, &qd, &qdd).clone();
+            let r = planar_closed_form(q, qd, qdd);
+            for k in 0..2 {
+                proptest::prop_assert!((tau[k] - r[k]).abs() < 1e-12 * r[k].abs().max(1.0), "{tau} vs {r:?}");
+            }
+            let g = gravity(&m, &mut d, &q).clone();
+            let c = coriolis(&m, &mut d, &q, &qd).clone();
+            let r0 = planar_closed_form(q, qd, [0.0; 2]);
+            for k in 0..2 {
+                proptest::prop_assert!((g[k] + c[k] - r0[k]).abs() < 1e-12 * r0[k].abs().max(1.0));
+            }
         }
     }
 }
