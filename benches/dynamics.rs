@@ -12,7 +12,6 @@ use torqueloop::dynamics::{self, Data, OpSpaceBlock, ReferenceFrame};
 
 const INPUTS: usize = 1000;
 
-
 /// `INPUTS` deterministic uniform samples in `[lo, hi)`, `n` each.
 fn samples(seed: u64, n: usize, lo: f64, hi: f64) -> Vec<Vec<f64>> {
     let flat = common::pseudo_random(seed, n * INPUTS, lo, hi);
@@ -23,11 +22,24 @@ fn bench_robot(c: &mut Criterion, name: &str) {
     let model = common::robot(name);
     let n = model.dof();
     let mut data = Data::new(&model);
-    let lo: Vec<f64> = model.joints.iter().map(|j| j.limits.lower.max(-3.0)).collect();
-    let hi: Vec<f64> = model.joints.iter().map(|j| j.limits.upper.min(3.0)).collect();
+    let lo: Vec<f64> = model
+        .joints
+        .iter()
+        .map(|j| j.limits.lower.max(-3.0))
+        .collect();
+    let hi: Vec<f64> = model
+        .joints
+        .iter()
+        .map(|j| j.limits.upper.min(3.0))
+        .collect();
     let qs: Vec<Vec<f64>> = samples(1, n, 0.0, 1.0)
         .into_iter()
-        .map(|u| u.iter().enumerate().map(|(k, x)| lo[k] + x * (hi[k] - lo[k])).collect())
+        .map(|u| {
+            u.iter()
+                .enumerate()
+                .map(|(k, x)| lo[k] + x * (hi[k] - lo[k]))
+                .collect()
+        })
         .collect();
     let qds = samples(2, n, -2.0, 2.0);
     let qdds = samples(3, n, -5.0, 5.0);
@@ -61,7 +73,13 @@ fn bench_robot(c: &mut Criterion, name: &str) {
     g.bench_function("frame_jacobian", |b| {
         b.iter(|| {
             let i = next();
-            dynamics::frame_jacobian(&model, &mut data, &qs[i], ee, ReferenceFrame::LocalWorldAligned);
+            dynamics::frame_jacobian(
+                &model,
+                &mut data,
+                &qs[i],
+                ee,
+                ReferenceFrame::LocalWorldAligned,
+            );
             black_box(data.jacobian[(0, 0)])
         })
     });

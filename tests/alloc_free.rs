@@ -42,28 +42,54 @@ fn dynamics_hot_path_does_not_allocate() {
                 dynamics::crba(&model, &mut data, &q);
                 dynamics::factorize_mass_matrix(&mut data);
                 dynamics::aba(&model, &mut data, &q, &qd, &tau);
-                dynamics::frame_jacobian(&model, &mut data, &q, ee, ReferenceFrame::LocalWorldAligned);
+                dynamics::frame_jacobian(
+                    &model,
+                    &mut data,
+                    &q,
+                    ee,
+                    ReferenceFrame::LocalWorldAligned,
+                );
                 dynamics::frame_jacobian(&model, &mut data, &q, ee, ReferenceFrame::Local);
                 dynamics::frame_classical_acceleration(&model, &mut data, &q, &qd, None, ee);
                 let _ = dynamics::operational_space_inertia(&model, &mut data, &q, ee, block, 0.0);
                 let _ = dynamics::operational_space(&model, &mut data, &q, &qd, ee, block, 1e-3);
                 if n >= 6 {
-                    let _ = dynamics::operational_space_inertia(&model, &mut data, &q, ee, OpSpaceBlock::Full, 0.0);
+                    let _ = dynamics::operational_space_inertia(
+                        &model,
+                        &mut data,
+                        &q,
+                        ee,
+                        OpSpaceBlock::Full,
+                        0.0,
+                    );
                 }
                 dynamics::manipulability(&data, block);
-                let opts = dynamics::ik::IkOptions { block, max_iterations: 20, ..Default::default() };
+                let opts = dynamics::ik::IkOptions {
+                    block,
+                    max_iterations: 20,
+                    ..Default::default()
+                };
                 dynamics::ik::ik_dls(&model, &mut data, ee, &target, &mut q_ik, &opts);
                 Integrator::Rk4.step(&mut qs, &mut qds, 1e-3, &mut ws, |q, qd, out| {
                     let a = dynamics::aba(&model, &mut data, q, qd, &tau);
                     out.copy_from_slice(a.as_slice());
                 });
-                Integrator::SemiImplicitEuler.step(&mut qs, &mut qds, 1e-3, &mut ws, |q, qd, out| {
-                    let a = dynamics::aba(&model, &mut data, q, qd, &tau);
-                    out.copy_from_slice(a.as_slice());
-                });
+                Integrator::SemiImplicitEuler.step(
+                    &mut qs,
+                    &mut qds,
+                    1e-3,
+                    &mut ws,
+                    |q, qd, out| {
+                        let a = dynamics::aba(&model, &mut data, q, qd, &tau);
+                        out.copy_from_slice(a.as_slice());
+                    },
+                );
             }
         });
-        assert_eq!(count, 0, "{name}: {count} allocations in the dynamics hot path");
+        assert_eq!(
+            count, 0,
+            "{name}: {count} allocations in the dynamics hot path"
+        );
     }
 }
 

@@ -18,11 +18,20 @@ static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
     let path = common::repo_path(&format!("configs/{file}"));
-    let over = Overrides { clock: Some(ClockMode::Lockstep), ..Default::default() };
+    let over = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        ..Default::default()
+    };
     let mut exp = Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"));
     exp.name = format!("alloc_{tag}_{}", std::process::id());
-    let plant_ep = Endpoint::builder(&exp.name).node_name("plant").create().expect("plant endpoint");
-    let ctrl_ep = Endpoint::builder(&exp.name).node_name("controller").create().expect("controller endpoint");
+    let plant_ep = Endpoint::builder(&exp.name)
+        .node_name("plant")
+        .create()
+        .expect("plant endpoint");
+    let ctrl_ep = Endpoint::builder(&exp.name)
+        .node_name("controller")
+        .create()
+        .expect("controller endpoint");
     let (state_pub, cmd_sub) = plant_ep.plant_ports().expect("plant ports");
     let (state_sub, cmd_pub) = ctrl_ep.controller_ports().expect("controller ports");
     let mut plant = PlantCore::new(&exp, 0.0);
@@ -36,7 +45,9 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
         };
         let cmd = ctrl.answer(&s, now_ns());
         cmd_pub.publish_now(cmd).expect("publish command");
-        let WaitOutcome::Received(c) = cmd_sub.wait_for_answer_timeout(s.seq, strategy, 1_000_000_000) else {
+        let WaitOutcome::Received(c) =
+            cmd_sub.wait_for_answer_timeout(s.seq, strategy, 1_000_000_000)
+        else {
             panic!("no command")
         };
         plant.tick(Some(&c), 0);
@@ -62,10 +73,21 @@ fn closed_loop_ticks_do_not_allocate() {
         ("ur5_cartesian_pd.toml", "cpd"),
         ("panda_payload_mismatch.toml", "ct"),
     ] {
-        assert_eq!(ticks_allocate(file, tag, WaitStrategy::Spin), 0, "{file}: allocations in 200 spin ticks");
+        assert_eq!(
+            ticks_allocate(file, tag, WaitStrategy::Spin),
+            0,
+            "{file}: allocations in 200 spin ticks"
+        );
     }
-    for strategy in [WaitStrategy::Event, WaitStrategy::Hybrid { margin_ns: 10_000 }] {
-        let n = ticks_allocate("panda_opspace_circle.toml", &format!("{strategy:?}").to_lowercase()[..5], strategy);
+    for strategy in [
+        WaitStrategy::Event,
+        WaitStrategy::Hybrid { margin_ns: 10_000 },
+    ] {
+        let n = ticks_allocate(
+            "panda_opspace_circle.toml",
+            &format!("{strategy:?}").to_lowercase()[..5],
+            strategy,
+        );
         assert_eq!(n, 0, "{strategy:?}: allocations in 200 ticks");
     }
 }

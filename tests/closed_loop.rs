@@ -19,13 +19,25 @@ fn run(file: &str, skip: f64) -> Summary {
     assert_eq!(s.missed_commands, 0);
     assert_eq!(s.non_finite_commands, 0);
     assert_eq!(s.controller_guard_ticks, 0, "{s:?}");
-    assert!(s.final_q.iter().chain(&s.joint_max_error_rad).all(|v| v.is_finite()), "{s:?}");
+    assert!(
+        s.final_q
+            .iter()
+            .chain(&s.joint_max_error_rad)
+            .all(|v| v.is_finite()),
+        "{s:?}"
+    );
     s
 }
 
 /// Largest entry; NaN if any entry is NaN (so a diverged run cannot pass).
 fn max(v: &[f64]) -> f64 {
-    v.iter().copied().fold(0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) })
+    v.iter().copied().fold(0.0, |a, b| {
+        if a.is_nan() || b.is_nan() {
+            f64::NAN
+        } else {
+            a.max(b)
+        }
+    })
 }
 
 #[test]
@@ -53,7 +65,15 @@ fn opspace_keeps_the_panda_circle_below_a_millimetre() {
 #[test]
 fn pd_gravity_converges_to_the_joint_goal() {
     let s = run("puma560_pd_gravity.toml", 3.0);
-    assert!(max(&s.joint_final_error_rad.iter().map(|e| e.abs()).collect::<Vec<_>>()) < 1e-3, "{s:?}");
+    assert!(
+        max(&s
+            .joint_final_error_rad
+            .iter()
+            .map(|e| e.abs())
+            .collect::<Vec<_>>())
+            < 1e-3,
+        "{s:?}"
+    );
 }
 
 #[test]
@@ -66,8 +86,14 @@ fn cartesian_pd_moves_the_ur5_tool_along_the_line() {
 fn an_unknown_payload_bounds_but_increases_the_error() {
     let exact = run("panda_joint_ct_exact.toml", 1.0);
     let wrong = run("panda_payload_mismatch.toml", 1.0);
-    let (e, w) = (max(&exact.joint_max_error_rad), max(&wrong.joint_max_error_rad));
-    assert!(w > 10.0 * e && w < 0.1, "mismatched model error {w} (exact {e})");
+    let (e, w) = (
+        max(&exact.joint_max_error_rad),
+        max(&wrong.joint_max_error_rad),
+    );
+    assert!(
+        w > 10.0 * e && w < 0.1,
+        "mismatched model error {w} (exact {e})"
+    );
 }
 
 #[test]
@@ -75,5 +101,10 @@ fn lockstep_runs_are_bit_identical() {
     let a = run("panda_payload_mismatch.toml", 0.0);
     let b = run("panda_payload_mismatch.toml", 0.0);
     assert_eq!(a, b);
-    assert!(a.final_q.iter().zip(&b.final_q).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(
+        a.final_q
+            .iter()
+            .zip(&b.final_q)
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+    );
 }

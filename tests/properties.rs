@@ -24,7 +24,12 @@ fn state() -> impl Strategy<Value = (usize, Vec<f64>, Vec<f64>, Vec<f64>)> {
             .iter()
             .map(|j| j.limits.lower.max(-3.1)..j.limits.upper.min(3.1))
             .collect::<Vec<_>>();
-        (Just(r), q, prop::collection::vec(-2.0..2.0f64, n), prop::collection::vec(-20.0..20.0f64, n))
+        (
+            Just(r),
+            q,
+            prop::collection::vec(-2.0..2.0f64, n),
+            prop::collection::vec(-20.0..20.0f64, n),
+        )
     })
 }
 

@@ -19,24 +19,48 @@ fn torqueloop(args: &[&str]) -> (i32, String, String) {
 }
 
 fn ticks(stdout: &str) -> u64 {
-    let line = stdout.lines().find(|l| l.starts_with("plant: ") && l.contains(" ticks")).expect("plant summary line");
-    line["plant: ".len()..].split_whitespace().next().and_then(|t| t.parse().ok()).expect("tick count")
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("plant: ") && l.contains(" ticks"))
+        .expect("plant summary line");
+    line["plant: ".len()..]
+        .split_whitespace()
+        .next()
+        .and_then(|t| t.parse().ok())
+        .expect("tick count")
 }
 
 #[test]
 fn realtime_run_of_two_processes() {
     let exp = common::repo_path("configs/puma560_pd_gravity.toml");
-    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--clock", "realtime", "--duration", "0.3"]);
+    let (code, out, err) = torqueloop(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--duration",
+        "0.3",
+    ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 300, "{out}");
-    assert!(out.contains("run: plant exit code 0, controller exit code 0"), "{out}");
+    assert!(
+        out.contains("run: plant exit code 0, controller exit code 0"),
+        "{out}"
+    );
     assert!(out.contains("wake-up lateness"), "{out}");
 }
 
 #[test]
 fn lockstep_run_of_two_processes() {
     let exp = common::repo_path("configs/planar2r_circle_computed_torque.toml");
-    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--duration", "1.5", "--rate", "2000"]);
+    let (code, out, err) = torqueloop(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--duration",
+        "1.5",
+        "--rate",
+        "2000",
+    ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 3000, "{out}");
     assert!(out.contains("0 missed commands"), "{out}");
@@ -54,7 +78,16 @@ fn realtime_run_at_10_khz() {
     // Timing is not asserted (noisy machines); the run must complete every
     // tick and report its misses rather than fail.
     let exp = common::repo_path("configs/ur5_cartesian_pd.toml");
-    let (code, out, err) = torqueloop(&["run", exp.to_str().unwrap(), "--clock", "realtime", "--rate", "10000", "--duration", "0.2"]);
+    let (code, out, err) = torqueloop(&[
+        "run",
+        exp.to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--rate",
+        "10000",
+        "--duration",
+        "0.2",
+    ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 2000, "{out}");
     assert!(out.contains("missed commands"), "{out}");

@@ -13,7 +13,10 @@ use crate::config::{ClockMode, Experiment, Overrides};
 use crate::process::loops::{self, ControllerOutcome, PlantOutcome};
 
 /// The experiment `run` uses without an argument.
-pub const DEFAULT_EXPERIMENT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/panda_opspace_circle.toml");
+pub const DEFAULT_EXPERIMENT: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/configs/panda_opspace_circle.toml"
+);
 
 /// Values that replace the experiment file's.
 #[derive(Debug, Clone, Args)]
@@ -35,7 +38,13 @@ pub struct OverrideArgs {
 impl OverrideArgs {
     fn overrides(&self) -> Overrides {
         Overrides {
-            clock: self.clock.as_deref().map(|c| if c == "lockstep" { ClockMode::Lockstep } else { ClockMode::Realtime }),
+            clock: self.clock.as_deref().map(|c| {
+                if c == "lockstep" {
+                    ClockMode::Lockstep
+                } else {
+                    ClockMode::Realtime
+                }
+            }),
             duration: self.duration,
             rate_hz: self.rate,
             out: self.out.clone(),
@@ -103,20 +112,46 @@ fn us(ns: u64) -> f64 {
 /// `torqueloop plant`.
 pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: PlantOutcome = loops::run_plant(&exp).map_err(|e| anyhow::Error::new(LoopFailure(format!("plant: {e}"))))?;
+    let out: PlantOutcome = loops::run_plant(&exp)
+        .map_err(|e| anyhow::Error::new(LoopFailure(format!("plant: {e}"))))?;
     print_rt("plant", &out.rt);
     let s = &out.summary;
-    println!("plant: {} ticks ({:.3} s plant time), {} missed commands, {} saturated ticks, {} rejected non-finite commands{}",
-        s.ticks, s.duration_s, s.missed_commands, s.saturated_ticks, s.non_finite_commands,
-        if out.interrupted { ", interrupted" } else { "" });
-    let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.3e}")).collect::<Vec<_>>().join(" ");
+    println!(
+        "plant: {} ticks ({:.3} s plant time), {} missed commands, {} saturated ticks, {} rejected non-finite commands{}",
+        s.ticks,
+        s.duration_s,
+        s.missed_commands,
+        s.saturated_ticks,
+        s.non_finite_commands,
+        if out.interrupted { ", interrupted" } else { "" }
+    );
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.3e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    // For Cartesian laws q_d is their null-space posture.
     println!("tracking: joint RMS [rad] {}", fmt(&s.joint_rms_error_rad));
     println!("tracking: joint max [rad] {}", fmt(&s.joint_max_error_rad));
     if let (Some(r), Some(m)) = (s.cartesian_rms_error_m, s.cartesian_max_error_m) {
-        println!("tracking: Cartesian position RMS {:.3} mm, max {:.3} mm", r * 1e3, m * 1e3);
+        println!(
+            "tracking: Cartesian position RMS {:.3} mm, max {:.3} mm",
+            r * 1e3,
+            m * 1e3
+        );
+    }
+    if let (Some(r), Some(m)) = (s.orientation_rms_error_rad, s.orientation_max_error_rad) {
+        println!("tracking: orientation RMS {:.3e} rad, max {:.3e} rad", r, m);
     }
     if let Some([p50, p99, max]) = out.lateness_ns {
-        println!("timing: plant wake-up lateness p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} overruns", us(p50), us(p99), us(max), out.overruns);
+        println!(
+            "timing: plant wake-up lateness p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} overruns",
+            us(p50),
+            us(p99),
+            us(max),
+            out.overruns
+        );
     }
     if let Some(path) = &args.summary_json {
         let text = serde_json::to_string_pretty(s)?;
@@ -128,14 +163,29 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
 /// `torqueloop controller`.
 pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: ControllerOutcome =
-        loops::run_controller(&exp).map_err(|e| anyhow::Error::new(LoopFailure(format!("controller: {e}"))))?;
+    let out: ControllerOutcome = loops::run_controller(&exp)
+        .map_err(|e| anyhow::Error::new(LoopFailure(format!("controller: {e}"))))?;
     print_rt("controller", &out.rt);
     let [r50, r99, rmax] = out.receive_latency_ns;
     let [c50, c99, cmax] = out.compute_ns;
-    println!("controller: {} {} commands{}", out.ticks, exp.controller.law(), if out.interrupted { ", interrupted" } else { "" });
-    println!("timing: state publish → controller receive p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", us(r50), us(r99), us(rmax));
-    println!("timing: controller compute + publish p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", us(c50), us(c99), us(cmax));
+    println!(
+        "controller: {} {} commands{}",
+        out.ticks,
+        exp.controller.law(),
+        if out.interrupted { ", interrupted" } else { "" }
+    );
+    println!(
+        "timing: state publish → controller receive p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+        us(r50),
+        us(r99),
+        us(rmax)
+    );
+    println!(
+        "timing: controller compute + publish p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+        us(c50),
+        us(c99),
+        us(cmax)
+    );
     Ok(())
 }
 
@@ -163,14 +213,22 @@ fn describe(s: &ExitStatus) -> String {
 /// controller as children (each pins itself to its configured core),
 /// forwards SIGINT/SIGTERM to them, waits and reports their exit status.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let path = args.experiment.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_EXPERIMENT));
+    let path = args
+        .experiment
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_EXPERIMENT));
     if !path.exists() {
         return bad_input(format!("{}: no such experiment file", path.display()));
     }
     let exp = load(&path, &args.overrides)?;
     println!(
         "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}",
-        exp.name, exp.controller.law(), exp.rate_hz, exp.duration, exp.clock, exp.robot_path.display()
+        exp.name,
+        exp.controller.law(),
+        exp.rate_hz,
+        exp.duration,
+        exp.clock,
+        exp.robot_path.display()
     );
     crate::ipc::install_termination_handler().context("installing the signal handler")?;
     let mut plant = spawn("plant", &path, &args.overrides)?;
@@ -207,6 +265,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if p.success() && c.success() {
         Ok(())
     } else {
-        Err(anyhow::Error::new(LoopFailure("a child process failed".into())))
+        Err(anyhow::Error::new(LoopFailure(
+            "a child process failed".into(),
+        )))
     }
 }

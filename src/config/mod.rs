@@ -307,10 +307,18 @@ impl Experiment {
             }
         })?;
         let x = raw.experiment;
-        if x.name.is_empty() || !x.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        if x.name.is_empty()
+            || !x
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
             return Err(err(
                 &["experiment", "name"],
-                format!("{:?} must be non-empty ASCII letters, digits, '_' or '-'", x.name),
+                format!(
+                    "{:?} must be non-empty ASCII letters, digits, '_' or '-'",
+                    x.name
+                ),
             ));
         }
         let rate_hz = overrides.rate_hz.unwrap_or(x.rate_hz);
@@ -322,7 +330,10 @@ impl Experiment {
         }
         let duration = overrides.duration.unwrap_or(x.duration);
         if !(duration.is_finite() && duration > 0.0) {
-            return Err(err(&["experiment", "duration"], format!("must be a positive number of seconds, not {duration}")));
+            return Err(err(
+                &["experiment", "duration"],
+                format!("must be a positive number of seconds, not {duration}"),
+            ));
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let robot_path = base.join(&x.robot);
@@ -337,12 +348,18 @@ impl Experiment {
         if n > crate::ipc::MAX_DOF {
             return Err(err(
                 &["experiment", "robot"],
-                format!("the robot has {n} joints; at most {} are supported", crate::ipc::MAX_DOF),
+                format!(
+                    "the robot has {n} joints; at most {} are supported",
+                    crate::ipc::MAX_DOF
+                ),
             ));
         }
         let q0 = x.q0.unwrap_or_else(|| vec![0.0; n]);
         if q0.len() != n {
-            return Err(err(&["experiment", "q0"], format!("has {} entries, the robot has {n} joints", q0.len())));
+            return Err(err(
+                &["experiment", "q0"],
+                format!("has {} entries, the robot has {n} joints", q0.len()),
+            ));
         }
         if q0.iter().any(|v| !v.is_finite()) {
             return Err(err(&["experiment", "q0"], "must be finite".into()));
@@ -351,23 +368,37 @@ impl Experiment {
             if *v < j.limits.lower || *v > j.limits.upper {
                 return Err(err(
                     &["experiment", "q0"],
-                    format!("q0[{i}] = {v} is outside the limits [{}, {}] of joint {}", j.limits.lower, j.limits.upper, j.name),
+                    format!(
+                        "q0[{i}] = {v} is outside the limits [{}, {}] of joint {}",
+                        j.limits.lower, j.limits.upper, j.name
+                    ),
                 ));
             }
         }
-        let cores = std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1);
-        for (key, core) in [("plant_core", raw.realtime.plant_core), ("controller_core", raw.realtime.controller_core)] {
+        let cores = std::thread::available_parallelism()
+            .map(|c| c.get())
+            .unwrap_or(1);
+        for (key, core) in [
+            ("plant_core", raw.realtime.plant_core),
+            ("controller_core", raw.realtime.controller_core),
+        ] {
             if let Some(c) = core {
                 if c >= cores {
                     return Err(err(
                         &["realtime", key],
-                        format!("core {c} does not exist: this machine has cores 0 … {}", cores - 1),
+                        format!(
+                            "core {c} does not exist: this machine has cores 0 … {}",
+                            cores - 1
+                        ),
                     ));
                 }
             }
         }
         if !(1..=99).contains(&raw.realtime.priority) {
-            return Err(err(&["realtime", "priority"], "SCHED_FIFO priorities run from 1 to 99".into()));
+            return Err(err(
+                &["realtime", "priority"],
+                "SCHED_FIFO priorities run from 1 to 99".into(),
+            ));
         }
         if !(raw.realtime.hybrid_margin_us.is_finite() && raw.realtime.hybrid_margin_us >= 0.0) {
             return Err(err(&["realtime", "hybrid_margin_us"], "must be ≥ 0".into()));
@@ -379,7 +410,10 @@ impl Experiment {
         };
         if let Some(s) = rp.substeps {
             if s == 0 || s > 1000 {
-                return Err(err(&["plant", "substeps"], "must be between 1 and 1000".into()));
+                return Err(err(
+                    &["plant", "substeps"],
+                    "must be between 1 and 1000".into(),
+                ));
             }
             plant.substeps = s;
         }
@@ -387,14 +421,28 @@ impl Experiment {
             plant.saturate = s;
         }
         if let Some(f) = rp.friction {
-            if !(f.smoothing.is_finite() && f.smoothing >= 0.0 && f.stribeck_velocity.is_finite() && f.stribeck_velocity >= 0.0) {
-                return Err(err(&["plant", "friction"], "smoothing and stribeck_velocity must be finite and ≥ 0".into()));
+            if !(f.smoothing.is_finite()
+                && f.smoothing >= 0.0
+                && f.stribeck_velocity.is_finite()
+                && f.stribeck_velocity >= 0.0)
+            {
+                return Err(err(
+                    &["plant", "friction"],
+                    "smoothing and stribeck_velocity must be finite and ≥ 0".into(),
+                ));
             }
             plant.friction = f;
         }
         if let Some(l) = rp.limits {
-            if !(l.natural_frequency_hz.is_finite() && l.natural_frequency_hz > 0.0 && l.damping_ratio.is_finite() && l.damping_ratio >= 0.0) {
-                return Err(err(&["plant", "limits"], "natural_frequency_hz must be > 0 and damping_ratio ≥ 0".into()));
+            if !(l.natural_frequency_hz.is_finite()
+                && l.natural_frequency_hz > 0.0
+                && l.damping_ratio.is_finite()
+                && l.damping_ratio >= 0.0)
+            {
+                return Err(err(
+                    &["plant", "limits"],
+                    "natural_frequency_hz must be > 0 and damping_ratio ≥ 0".into(),
+                ));
             }
             plant.limits = l;
         }
@@ -403,16 +451,23 @@ impl Experiment {
         if plant.limits.enabled && wh > 1.0 {
             return Err(err(
                 &["plant", "limits"],
-                format!("joint stops at {} Hz are too stiff for the integration step {h:e} s (ω h = {wh:.2} > 1): raise the rate or plant.substeps, or lower natural_frequency_hz", plant.limits.natural_frequency_hz),
+                format!(
+                    "joint stops at {} Hz are too stiff for the integration step {h:e} s (ω h = {wh:.2} > 1): raise the rate or plant.substeps, or lower natural_frequency_hz",
+                    plant.limits.natural_frequency_hz
+                ),
             ));
         }
         let mut plant_model = robot.clone();
         if let Some(p) = &rp.payload {
-            plant_model = attach_payload(plant_model, p).map_err(|m| err(&["plant", "payload"], m))?;
+            plant_model =
+                attach_payload(plant_model, p).map_err(|m| err(&["plant", "payload"], m))?;
         }
         let cm = raw.controller_model;
         if !(cm.mass_scale.is_finite() && cm.mass_scale > 0.0) {
-            return Err(err(&["controller_model", "mass_scale"], "must be a positive number".into()));
+            return Err(err(
+                &["controller_model", "mass_scale"],
+                "must be a positive number".into(),
+            ));
         }
         let mut controller_model = robot.with_scaled_masses(cm.mass_scale);
         if let (Some(p), true) = (&rp.payload, cm.knows_payload) {
@@ -421,7 +476,8 @@ impl Experiment {
                 inertia: p.inertia.map(|i| i.map(|r| r.map(|v| v * cm.mass_scale))),
                 ..p.clone()
             };
-            controller_model = attach_payload(controller_model, &scaled).map_err(|m| err(&["plant", "payload"], m))?;
+            controller_model = attach_payload(controller_model, &scaled)
+                .map_err(|m| err(&["plant", "payload"], m))?;
         }
         if !cm.friction {
             controller_model = controller_model.without_friction();
@@ -464,7 +520,11 @@ impl Experiment {
         // mistake in them is reported at load time with its key.
         exp.build_controller().map_err(|e| match e {
             BuildError::Trajectory(t) => {
-                let section = if matches!(exp.trajectory, TrajectorySection::Joint(_)) { "joint" } else { "cartesian" };
+                let section = if matches!(exp.trajectory, TrajectorySection::Joint(_)) {
+                    "joint"
+                } else {
+                    "cartesian"
+                };
                 let mut e = err(&["trajectory", section], t.to_string());
                 if let ConfigError::Invalid { key, .. } = &mut e {
                     *key = "trajectory".into();
@@ -473,7 +533,9 @@ impl Experiment {
             }
             BuildError::Control(c) => {
                 let field = match &c {
-                    ControlError::Count { field, .. } | ControlError::InvalidGain { field, .. } => Some(field.as_str()),
+                    ControlError::Count { field, .. } | ControlError::InvalidGain { field, .. } => {
+                        Some(field.as_str())
+                    }
                     ControlError::InvalidParameter { field, .. } => Some(*field),
                     _ => None,
                 };
@@ -497,7 +559,9 @@ impl Experiment {
     /// controller's model (a Cartesian one starts at its end-effector pose).
     pub fn reference(&self) -> Result<Reference, TrajectoryError> {
         Ok(match &self.trajectory {
-            TrajectorySection::Joint(j) => Reference::Joint(j.build(&nalgebra::DVector::from_column_slice(&self.q0))?),
+            TrajectorySection::Joint(j) => {
+                Reference::Joint(j.build(&nalgebra::DVector::from_column_slice(&self.q0))?)
+            }
             TrajectorySection::Cartesian(c) => {
                 let m = &self.controller_model;
                 let mut d = Data::new(m);
@@ -515,12 +579,15 @@ impl Experiment {
     /// The experiment's controller on its own model.
     pub fn build_controller(&self) -> Result<Box<dyn Controller>, BuildError> {
         let reference = self.reference().map_err(BuildError::Trajectory)?;
-        build_controller(&self.controller, self.controller_model.clone(), reference).map_err(BuildError::Control)
+        build_controller(&self.controller, self.controller_model.clone(), reference)
+            .map_err(BuildError::Control)
     }
 
     /// True when the controller's model deliberately differs from the plant's.
     pub fn declares_model_mismatch(&self) -> bool {
-        !self.controller_model_section.is_exact(self.payload.is_some())
+        !self
+            .controller_model_section
+            .is_exact(self.payload.is_some())
     }
 }
 
@@ -535,22 +602,32 @@ pub enum BuildError {
 
 fn attach_payload(model: Model, p: &PayloadSection) -> Result<Model, String> {
     let frame = match &p.frame {
-        Some(name) => model
-            .frame_index(name)
-            .ok_or_else(|| format!("unknown frame {name:?}; known frames: {}", frame_names(&model)))?,
+        Some(name) => model.frame_index(name).ok_or_else(|| {
+            format!(
+                "unknown frame {name:?}; known frames: {}",
+                frame_names(&model)
+            )
+        })?,
         None => model.ee_frame,
     };
     let body = Body {
         mass: p.mass,
         com: Vector3::from(p.com),
-        inertia_com: p.inertia.map_or(Matrix3::zeros(), |i| Matrix3::from_fn(|r, c| i[r][c])),
+        inertia_com: p
+            .inertia
+            .map_or(Matrix3::zeros(), |i| Matrix3::from_fn(|r, c| i[r][c])),
     };
     crate::model::check_body("payload", "payload", &body).map_err(|e| e.to_string())?;
     model.with_payload(frame, &body).map_err(|e| e.to_string())
 }
 
 fn frame_names(model: &Model) -> String {
-    model.frames.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", ")
+    model
+        .frames
+        .iter()
+        .map(|f| f.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// 1-based line of the key `path` (e.g. `["realtime", "plant_core"]`) in a
@@ -608,28 +685,91 @@ type = "hold"
     fn bad_experiments_name_file_line_and_key() {
         // (replace, with, expected line, expected text)
         let cases: &[(&str, &str, usize, &str)] = &[
-            ("rate_hz = 1000.0", "rate_hz = -5.0", 4, "experiment.rate_hz"),
-            ("rate_hz = 1000.0", "rate_hz = 50000.0", 4, "supported range"),
+            (
+                "rate_hz = 1000.0",
+                "rate_hz = -5.0",
+                4,
+                "experiment.rate_hz",
+            ),
+            (
+                "rate_hz = 1000.0",
+                "rate_hz = 50000.0",
+                4,
+                "supported range",
+            ),
             ("rate_hz = 1000.0", "rate_hz = \"fast\"", 4, "invalid type"),
             ("duration = 1.0", "duration = 0.0", 5, "experiment.duration"),
-            ("duration = 1.0", "duration = 1.0\nspeed = 3", 6, "unknown field"),
-            ("q0 = [0.0, 1.5]", "q0 = [0.0]", 7, "has 1 entries, the robot has 2 joints"),
+            (
+                "duration = 1.0",
+                "duration = 1.0\nspeed = 3",
+                6,
+                "unknown field",
+            ),
+            (
+                "q0 = [0.0, 1.5]",
+                "q0 = [0.0]",
+                7,
+                "has 1 entries, the robot has 2 joints",
+            ),
             ("q0 = [0.0, 1.5]", "q0 = [0.0, nan]", 7, "finite"),
             ("name = \"t\"", "name = \"a/b\"", 2, "experiment.name"),
-            ("robot = \"robots/planar2r.toml\"", "robot = \"robots/none.toml\"", 3, "cannot read robot file"),
-            ("clock = \"lockstep\"", "clock = \"sometimes\"", 6, "unknown variant"),
+            (
+                "robot = \"robots/planar2r.toml\"",
+                "robot = \"robots/none.toml\"",
+                3,
+                "cannot read robot file",
+            ),
+            (
+                "clock = \"lockstep\"",
+                "clock = \"sometimes\"",
+                6,
+                "unknown variant",
+            ),
             ("kp = 100.0", "kp = [100.0, 1.0, 2.0]", 11, "has 3 entries"),
-            ("law = \"pd_gravity\"", "law = \"magic\"", 10, "unknown variant"),
-            ("[trajectory.joint]\ntype = \"hold\"", "[trajectory]", 13, "exactly one of"),
-            ("type = \"hold\"\n", "type = \"hold\"\n[realtime]\nplant_core = 64\n", 16, "core 64 does not exist"),
-            ("type = \"hold\"\n", "type = \"hold\"\n[plant]\nsubsteps = 0\n", 16, "plant.substeps"),
-            ("type = \"hold\"\n", "type = \"hold\"\n[plant.payload]\nmass = 1.0\nframe = \"hand\"\n", 15, "unknown frame"),
-            ("type = \"hold\"\n", "type = \"hold\"\n[controller_model]\nmass_scale = -1.0\n", 16, "controller_model.mass_scale"),
+            (
+                "law = \"pd_gravity\"",
+                "law = \"magic\"",
+                10,
+                "unknown variant",
+            ),
+            (
+                "[trajectory.joint]\ntype = \"hold\"",
+                "[trajectory]",
+                13,
+                "exactly one of",
+            ),
+            (
+                "type = \"hold\"\n",
+                "type = \"hold\"\n[realtime]\nplant_core = 64\n",
+                16,
+                "core 64 does not exist",
+            ),
+            (
+                "type = \"hold\"\n",
+                "type = \"hold\"\n[plant]\nsubsteps = 0\n",
+                16,
+                "plant.substeps",
+            ),
+            (
+                "type = \"hold\"\n",
+                "type = \"hold\"\n[plant.payload]\nmass = 1.0\nframe = \"hand\"\n",
+                15,
+                "unknown frame",
+            ),
+            (
+                "type = \"hold\"\n",
+                "type = \"hold\"\n[controller_model]\nmass_scale = -1.0\n",
+                16,
+                "controller_model.mass_scale",
+            ),
         ];
         for (from, to, line, text) in cases {
             assert!(GOOD.contains(from), "{from}");
             let bad = GOOD.replacen(from, to, 1);
-            let e = load(&bad).err().unwrap_or_else(|| panic!("accepted: {to}")).to_string();
+            let e = load(&bad)
+                .err()
+                .unwrap_or_else(|| panic!("accepted: {to}"))
+                .to_string();
             let want = format!("test_experiment.toml:{line}");
             assert!(e.contains(&want), "{to:?}: {e:?} lacks {want}");
             assert!(e.contains(text), "{to:?}: {e:?} lacks {text:?}");

@@ -2,8 +2,8 @@
 //! the effort limits, the task block of the end-effector frame and the
 //! singularity handling parameters.
 
-use crate::dynamics::{Data, OpSpaceBlock, ReferenceFrame, frame_jacobian, manipulability};
 use crate::dynamics::friction::joint_friction;
+use crate::dynamics::{Data, OpSpaceBlock, ReferenceFrame, frame_jacobian, manipulability};
 use crate::model::Model;
 use crate::sim::PlantFriction;
 use crate::trajectory::{CartesianReference, CartesianTrajectory};
@@ -109,7 +109,8 @@ impl Common {
         let shape = PlantFriction::default();
         for (i, j) in self.model.joints.iter().enumerate() {
             if !j.friction.is_zero() {
-                tau[i] += joint_friction(&j.friction, qd[i], shape.smoothing, shape.stribeck_velocity);
+                tau[i] +=
+                    joint_friction(&j.friction, qd[i], shape.smoothing, shape.stribeck_velocity);
             }
         }
     }

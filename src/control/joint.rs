@@ -206,7 +206,11 @@ impl JointCore {
         out.q_d.copy_from(&self.target.r.q);
         out.qd_d.copy_from(&self.target.r.qd);
         if let Source::Cartesian(_) = self.target.source {
-            out.set_x_d(self.target.cart.position, self.target.cart.orientation);
+            out.set_x_d(
+                self.target.cart.position,
+                self.target.cart.orientation,
+                self.c.block == crate::dynamics::OpSpaceBlock::Full,
+            );
         }
         if !finite {
             out.tau.fill(0.0);

@@ -148,6 +148,8 @@ pub struct ControlOutput {
     /// Whether the law has a Cartesian target this tick (Cartesian laws, or
     /// any law tracking a Cartesian reference).
     pub has_x_d: bool,
+    /// Whether the task includes the orientation of `x_d` (6-D task).
+    pub x_d_tracks_orientation: bool,
     /// Bit set of [`SATURATED`], [`SINGULAR`], [`NONFINITE_GUARD`],
     /// [`IK_FAILED`].
     pub flags: u32,
@@ -167,6 +169,7 @@ impl ControlOutput {
             x_d_position: Vector3::zeros(),
             x_d_orientation: UnitQuaternion::identity(),
             has_x_d: false,
+            x_d_tracks_orientation: false,
             flags: 0,
             manipulability: f64::NAN,
         }
@@ -184,11 +187,18 @@ impl ControlOutput {
             .then_some((self.x_d_position, self.x_d_orientation))
     }
 
-    /// Stores a desired end-effector pose.
-    pub fn set_x_d(&mut self, position: Vector3<f64>, orientation: UnitQuaternion<f64>) {
+    /// Stores a desired end-effector pose; `tracks_orientation` says
+    /// whether the task includes its orientation (6-D) or only its position.
+    pub fn set_x_d(
+        &mut self,
+        position: Vector3<f64>,
+        orientation: UnitQuaternion<f64>,
+        tracks_orientation: bool,
+    ) {
         self.x_d_position = position;
         self.x_d_orientation = orientation;
         self.has_x_d = true;
+        self.x_d_tracks_orientation = tracks_orientation;
     }
 
     /// True if every bit of `flag` is set.

@@ -264,7 +264,11 @@ impl TaskCore {
         );
         out.begin(n);
         self.target.update(&mut self.c, t);
-        out.set_x_d(self.target.cart.position, self.target.cart.orientation);
+        out.set_x_d(
+            self.target.cart.position,
+            self.target.cart.orientation,
+            self.c.block == crate::dynamics::OpSpaceBlock::Full,
+        );
         let finite = all_finite(q) && all_finite(qd);
         if finite && !self.posture_ready {
             self.posture.copy_from_slice(q);

@@ -23,7 +23,9 @@ const H: f64 = 1e-3;
 /// the exact model (friction compensation is tested separately).
 fn robot(name: &str) -> Model {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/robots/{name}.toml"));
-    load_model(&path).unwrap_or_else(|e| panic!("{e}")).without_friction()
+    load_model(&path)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .without_friction()
 }
 
 fn ee_pose(model: &Model, q: &[f64]) -> Isometry3<f64> {
@@ -656,7 +658,8 @@ fn model_based_laws_compensate_the_model_friction() {
     let without = with.clone().without_friction();
     let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
     let qd = [0.3, -0.2, 0.1, 0.25, 0.5, -0.4, 0.2];
-    let reference = || Reference::Joint(JointTrajectory::hold(DVector::from_column_slice(&q)).unwrap());
+    let reference =
+        || Reference::Joint(JointTrajectory::hold(DVector::from_column_slice(&q)).unwrap());
     let cfg = ControllerConfig::PdGravity(JointLawConfig::new(vec![0.0]));
     let mut a = build_controller(&cfg, with.clone(), reference()).unwrap();
     let mut b = build_controller(&cfg, without, reference()).unwrap();
@@ -665,7 +668,12 @@ fn model_based_laws_compensate_the_model_friction() {
     b.compute(0.0, &q, &qd, &mut ob);
     let shape = crate::sim::PlantFriction::default();
     for i in 0..7 {
-        let f = crate::dynamics::friction::joint_friction(&with.joints[i].friction, qd[i], shape.smoothing, shape.stribeck_velocity);
+        let f = crate::dynamics::friction::joint_friction(
+            &with.joints[i].friction,
+            qd[i],
+            shape.smoothing,
+            shape.stribeck_velocity,
+        );
         assert!(f.abs() > 0.01);
         assert!((oa.tau[i] - ob.tau[i] - f).abs() < 1e-12, "joint {i}");
     }

@@ -8,7 +8,13 @@ use super::spatial::{Motion, inertia_mul};
 use crate::model::Model;
 
 /// Joint accelerations `q̈ = M⁻¹ (τ − C q̇ − g)` into `data.ddq`.
-pub fn aba<'a>(model: &Model, data: &'a mut Data, q: &[f64], qd: &[f64], tau: &[f64]) -> &'a DVector<f64> {
+pub fn aba<'a>(
+    model: &Model,
+    data: &'a mut Data,
+    q: &[f64],
+    qd: &[f64],
+    tau: &[f64],
+) -> &'a DVector<f64> {
     let n = model.dof();
     assert!(
         q.len() == n && qd.len() == n && tau.len() == n,
@@ -87,7 +93,12 @@ mod tests {
         let qdd = aba(&m, &mut d, &q, &qd, &tau).clone();
         let back = rnea(&m, &mut d, &q, &qd, qdd.as_slice());
         for k in 0..n {
-            assert!((back[k] - tau[k]).abs() < 1e-11, "joint {k}: {} vs {}", back[k], tau[k]);
+            assert!(
+                (back[k] - tau[k]).abs() < 1e-11,
+                "joint {k}: {} vs {}",
+                back[k],
+                tau[k]
+            );
         }
     }
 }

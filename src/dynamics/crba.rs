@@ -11,7 +11,12 @@ use crate::model::Model;
 /// Mass matrix `M(q)` (full, symmetric) into `data.mass_matrix`.
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64> {
     let n = model.dof();
-    assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    assert_eq!(
+        q.len(),
+        n,
+        "q has {} entries, the model has {n} joints",
+        q.len()
+    );
     // Entries between joints on different branches stay structurally zero.
     data.mass_matrix.fill(0.0);
     for i in 0..n {
@@ -75,7 +80,11 @@ pub fn solve_mass_matrix(data: &Data, x: DVectorViewMut<'_, f64>) {
 
 /// [`solve_mass_matrix`] on explicit parts, so callers can solve into
 /// another field of [`Data`] while borrowing the factor.
-pub(crate) fn solve_factored(h: &DMatrix<f64>, joints: &[JointCache], mut x: DVectorViewMut<'_, f64>) {
+pub(crate) fn solve_factored(
+    h: &DMatrix<f64>,
+    joints: &[JointCache],
+    mut x: DVectorViewMut<'_, f64>,
+) {
     let n = h.nrows();
     for i in (0..n).rev() {
         let xi = x[i];

@@ -4,10 +4,10 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SMatrix, SVector, Vector3, Vector6};
 
+use super::Data;
 use super::kinematics::{ReferenceFrame, frame_jacobian};
 use super::opspace::OpSpaceBlock;
 use super::spatial::Se3;
-use super::Data;
 use crate::model::Model;
 
 /// Settings of [`ik_dls`].
@@ -61,7 +61,11 @@ pub fn pose_error(target: &Se3, current: &Se3) -> Vector6<f64> {
 /// loses half the digits: `θ = atan2(|v|, (tr R − 1)/2)` with
 /// `v = (R − Rᵀ)^∨ / 2 = sin θ · a`.
 pub fn rotation_log(r: &Matrix3<f64>) -> Vector3<f64> {
-    let v = Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]) * 0.5;
+    let v = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    ) * 0.5;
     let s = v.norm();
     let c = 0.5 * (r.trace() - 1.0);
     if c < 0.0 && s < 1e-6 {
@@ -75,9 +79,21 @@ pub fn rotation_log(r: &Matrix3<f64>) -> Vector3<f64> {
 /// Damped-least-squares IK of `frame` towards `target`, starting from and
 /// updating `q`. Allocation-free (uses `data.jacobian`), so a controller may
 /// call it every tick warm-started from the previous solution.
-pub fn ik_dls(model: &Model, data: &mut Data, frame: usize, target: &Se3, q: &mut [f64], opts: &IkOptions) -> IkResult {
+pub fn ik_dls(
+    model: &Model,
+    data: &mut Data,
+    frame: usize,
+    target: &Se3,
+    q: &mut [f64],
+    opts: &IkOptions,
+) -> IkResult {
     /// Δq = Jᵀ (J Jᵀ + λ² 1)⁻¹ e on the first K rows.
-    fn step<const K: usize>(j: &DMatrix<f64>, e: &Vector6<f64>, damping: f64, dq: &mut DVector<f64>) -> bool {
+    fn step<const K: usize>(
+        j: &DMatrix<f64>,
+        e: &Vector6<f64>,
+        damping: f64,
+        dq: &mut DVector<f64>,
+    ) -> bool {
         let n = j.ncols();
         let mut a = SMatrix::<f64, K, K>::zeros();
         for r in 0..K {
@@ -107,8 +123,14 @@ pub fn ik_dls(model: &Model, data: &mut Data, frame: usize, target: &Se3, q: &mu
         let k = opts.block.dim();
         result.iterations = it;
         result.position_error = e.fixed_rows::<3>(0).rows(0, k.min(3)).norm();
-        result.orientation_error = if k == 6 { e.fixed_rows::<3>(3).norm() } else { 0.0 };
-        if result.position_error <= opts.position_tolerance && result.orientation_error <= opts.orientation_tolerance {
+        result.orientation_error = if k == 6 {
+            e.fixed_rows::<3>(3).norm()
+        } else {
+            0.0
+        };
+        if result.position_error <= opts.position_tolerance
+            && result.orientation_error <= opts.orientation_tolerance
+        {
             result.converged = true;
             break;
         }
@@ -124,7 +146,11 @@ pub fn ik_dls(model: &Model, data: &mut Data, frame: usize, target: &Se3, q: &mu
             break;
         }
         let largest = data.tmp.amax();
-        let scale = if largest > opts.max_step { opts.max_step / largest } else { 1.0 };
+        let scale = if largest > opts.max_step {
+            opts.max_step / largest
+        } else {
+            1.0
+        };
         for (qi, d) in q.iter_mut().zip(data.tmp.iter()) {
             *qi += scale * d;
         }
@@ -191,10 +217,18 @@ mod tests {
 
     #[test]
     fn rotation_log_is_exact_near_identity_and_pi() {
-        for (axis, angle) in [(Vector3::x(), 1e-9), (Vector3::new(1.0, 2.0, 2.0) / 3.0, 1.3), (Vector3::y(), 3.14159)] {
+        for (axis, angle) in [
+            (Vector3::x(), 1e-9),
+            (Vector3::new(1.0, 2.0, 2.0) / 3.0, 1.3),
+            (Vector3::y(), 3.14159),
+        ] {
             let r = super::super::spatial::axis_angle(&axis, angle);
             let w = rotation_log(&r);
-            assert!((w - axis * angle).norm() < 1e-12 * angle.max(1.0), "{w} vs {}", axis * angle);
+            assert!(
+                (w - axis * angle).norm() < 1e-12 * angle.max(1.0),
+                "{w} vs {}",
+                axis * angle
+            );
         }
     }
 
@@ -206,7 +240,14 @@ mod tests {
         forward_kinematics(&m, &mut d, &q_goal);
         let target = d.o_m_f[m.ee_frame];
         let mut q: Vec<f64> = q_goal.iter().map(|v| v + 0.1).collect();
-        let r = ik_dls(&m, &mut d, m.ee_frame, &target, &mut q, &IkOptions::default());
+        let r = ik_dls(
+            &m,
+            &mut d,
+            m.ee_frame,
+            &target,
+            &mut q,
+            &IkOptions::default(),
+        );
         assert!(r.converged, "{r:?}");
     }
 }

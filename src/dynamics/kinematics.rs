@@ -21,7 +21,12 @@ pub enum ReferenceFrame {
 /// (`X_world_k = X_world_parent · placement_k · joint_k(q_k)`).
 pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
     let n = model.dof();
-    assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    assert_eq!(
+        q.len(),
+        n,
+        "q has {} entries, the model has {n} joints",
+        q.len()
+    );
     for i in 0..n {
         data.li_m_i[i] = data.joints[i].transform(q[i]);
     }
@@ -65,7 +70,12 @@ pub(crate) fn frame_world_placement(data: &mut Data, k: usize) {
 #[inline]
 pub(crate) fn kinematics_to_frame(data: &mut Data, q: &[f64], frame: usize) {
     let n = data.joints.len();
-    assert_eq!(q.len(), n, "q has {} entries, the model has {n} joints", q.len());
+    assert_eq!(
+        q.len(),
+        n,
+        "q has {} entries, the model has {n} joints",
+        q.len()
+    );
     for i in 0..n {
         data.li_m_i[i] = data.joints[i].transform(q[i]);
     }
@@ -83,7 +93,13 @@ pub fn frame_pose(data: &Data, frame: usize) -> Se3 {
 /// (not of the other frames). Column k of a
 /// revolute ancestor is `[a_k × (p_f − p_k); a_k]`, of a prismatic one
 /// `[a_k; 0]` (Siciliano et al. (3.30)); non-ancestors give zero columns.
-pub fn frame_jacobian(_model: &Model, data: &mut Data, q: &[f64], frame: usize, rf: ReferenceFrame) {
+pub fn frame_jacobian(
+    _model: &Model,
+    data: &mut Data,
+    q: &[f64],
+    frame: usize,
+    rf: ReferenceFrame,
+) {
     kinematics_to_frame(data, q, frame);
     jacobian_from_placements(data, frame, rf);
 }
@@ -177,7 +193,13 @@ mod tests {
         let m = test_models::tree();
         let mut d = Data::new(&m);
         let q: Vec<f64> = (0..m.dof()).map(|i| 0.3 * i as f64 - 0.4).collect();
-        frame_jacobian(&m, &mut d, &q, m.ee_frame, ReferenceFrame::LocalWorldAligned);
+        frame_jacobian(
+            &m,
+            &mut d,
+            &q,
+            m.ee_frame,
+            ReferenceFrame::LocalWorldAligned,
+        );
         let j = d.jacobian.clone();
         let r0 = d.o_m_f[m.ee_frame].rot;
         let h = 1e-6;

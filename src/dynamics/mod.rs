@@ -185,7 +185,13 @@ pub(crate) fn subspace_dot(kind: JointKind, axis: &Vector3<f64>, f: &Force) -> f
 
 /// Joint placement at coordinate `q`: `placement · joint(q)`.
 #[inline(always)]
-pub(crate) fn joint_transform(placement: &Se3, kind: JointKind, axis_id: AxisId, axis: &Vector3<f64>, q: f64) -> Se3 {
+pub(crate) fn joint_transform(
+    placement: &Se3,
+    kind: JointKind,
+    axis_id: AxisId,
+    axis: &Vector3<f64>,
+    q: f64,
+) -> Se3 {
     match kind {
         JointKind::Revolute => {
             // Rotations about a coordinate axis touch two columns only
@@ -334,12 +340,48 @@ pub(crate) mod test_models {
     pub fn tree() -> Model {
         let mut b = ModelBuilder::new("test", "tree");
         let specs: [(Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]); 6] = [
-            (None, JointKind::Revolute, [0.0, 0.0, 1.0], [0.0, 0.0, 0.3], [0.1, 0.0, 0.0]),
-            (Some(0), JointKind::Revolute, [0.0, 1.0, 0.0], [0.1, 0.0, 0.2], [0.0, 0.3, 0.2]),
-            (Some(1), JointKind::Prismatic, [0.6, 0.0, 0.8], [0.4, 0.1, 0.0], [-0.2, 0.1, 0.5]),
-            (Some(2), JointKind::Revolute, [1.0, 0.0, 0.0], [0.0, 0.2, 0.1], [0.4, -0.3, 0.0]),
-            (Some(1), JointKind::Revolute, [0.0, 0.6, 0.8], [0.0, -0.3, 0.1], [0.3, 0.3, -0.3]),
-            (Some(4), JointKind::Prismatic, [0.0, 0.0, 1.0], [0.2, 0.0, 0.0], [0.0, 0.1, 0.2]),
+            (
+                None,
+                JointKind::Revolute,
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, 0.3],
+                [0.1, 0.0, 0.0],
+            ),
+            (
+                Some(0),
+                JointKind::Revolute,
+                [0.0, 1.0, 0.0],
+                [0.1, 0.0, 0.2],
+                [0.0, 0.3, 0.2],
+            ),
+            (
+                Some(1),
+                JointKind::Prismatic,
+                [0.6, 0.0, 0.8],
+                [0.4, 0.1, 0.0],
+                [-0.2, 0.1, 0.5],
+            ),
+            (
+                Some(2),
+                JointKind::Revolute,
+                [1.0, 0.0, 0.0],
+                [0.0, 0.2, 0.1],
+                [0.4, -0.3, 0.0],
+            ),
+            (
+                Some(1),
+                JointKind::Revolute,
+                [0.0, 0.6, 0.8],
+                [0.0, -0.3, 0.1],
+                [0.3, 0.3, -0.3],
+            ),
+            (
+                Some(4),
+                JointKind::Prismatic,
+                [0.0, 0.0, 1.0],
+                [0.2, 0.0, 0.0],
+                [0.0, 0.1, 0.2],
+            ),
         ];
         for (k, (parent, kind, axis, xyz, rpy)) in specs.into_iter().enumerate() {
             let m = 1.0 + k as f64 * 0.3;
@@ -359,7 +401,9 @@ pub(crate) mod test_models {
                 Body {
                     mass: m,
                     com: Vector3::new(0.05 * k as f64, -0.02, 0.1),
-                    inertia_com: Matrix3::new(0.02, 0.001, 0.0, 0.001, 0.03, 0.002, 0.0, 0.002, 0.025) * m,
+                    inertia_com: Matrix3::new(
+                        0.02, 0.001, 0.0, 0.001, 0.03, 0.002, 0.0, 0.002, 0.025,
+                    ) * m,
                 },
             );
         }

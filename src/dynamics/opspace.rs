@@ -6,10 +6,13 @@
 
 use nalgebra::{Matrix6, SMatrix, Vector6};
 
-use super::crba::{crba, factorize_mass_matrix, solve_factored};
-use super::kinematics::{ReferenceFrame, frame_classical_acceleration, frame_world_placement, jacobian_from_placements, joint_world_placements};
-use super::rnea::{coriolis, gravity};
 use super::Data;
+use super::crba::{crba, factorize_mass_matrix, solve_factored};
+use super::kinematics::{
+    ReferenceFrame, frame_classical_acceleration, frame_world_placement, jacobian_from_placements,
+    joint_world_placements,
+};
+use super::rnea::{coriolis, gravity};
 use crate::model::Model;
 
 /// Which rows of the world-aligned frame Jacobian span the task space.
@@ -27,7 +30,11 @@ impl OpSpaceBlock {
     /// The linear block that fits `model`: [`PlanarXY`](Self::PlanarXY) when
     /// its frames can never leave the x–y plane, else [`Linear`](Self::Linear).
     pub fn linear_for(model: &Model) -> Self {
-        if model.is_planar_xy() { Self::PlanarXY } else { Self::Linear }
+        if model.is_planar_xy() {
+            Self::PlanarXY
+        } else {
+            Self::Linear
+        }
     }
 
     /// Number of task-space rows.
@@ -102,7 +109,11 @@ fn invert_spd<const K: usize>(a: &SMatrix<f64, K, K>, damping: f64) -> Option<SM
 
 /// Writes `Λ` for the block into the top-left of `data.lambda`, given that
 /// `data.mass_factor` and `data.jacobian` are current.
-fn lambda_from_current(data: &mut Data, block: OpSpaceBlock, damping: f64) -> Result<(), OpSpaceError> {
+fn lambda_from_current(
+    data: &mut Data,
+    block: OpSpaceBlock,
+    damping: f64,
+) -> Result<(), OpSpaceError> {
     data.lambda.fill(0.0);
     macro_rules! go {
         ($k:literal) => {{
@@ -217,7 +228,9 @@ pub fn manipulability(data: &Data, block: OpSpaceBlock) -> f64 {
             let mut a = SMatrix::<f64, $k, $k>::zeros();
             for r in 0..$k {
                 for s in 0..$k {
-                    a[(r, s)] = (0..n).map(|c| data.jacobian[(r, c)] * data.jacobian[(s, c)]).sum();
+                    a[(r, s)] = (0..n)
+                        .map(|c| data.jacobian[(r, c)] * data.jacobian[(s, c)])
+                        .sum();
                 }
             }
             a.determinant().max(0.0).sqrt()
@@ -250,12 +263,29 @@ mod tests {
         let got = d.lambda.fixed_view::<2, 2>(0, 0);
         assert!((got - expect).norm() < 1e-10 * expect.norm());
         // manipulability of the planar arm: l1 l2 |sin q2|
-        assert!((manipulability(&d, OpSpaceBlock::PlanarXY) - 0.25 * q[1].sin().abs()).abs() < 1e-14);
+        assert!(
+            (manipulability(&d, OpSpaceBlock::PlanarXY) - 0.25 * q[1].sin().abs()).abs() < 1e-14
+        );
         // the stretched arm is singular
-        let e = operational_space_inertia(&m, &mut d, &[0.3, 0.0], m.ee_frame, OpSpaceBlock::PlanarXY, 0.0);
+        let e = operational_space_inertia(
+            &m,
+            &mut d,
+            &[0.3, 0.0],
+            m.ee_frame,
+            OpSpaceBlock::PlanarXY,
+            0.0,
+        );
         assert_eq!(e, Err(OpSpaceError::Singular));
         // but damped least squares stays finite there
-        operational_space_inertia(&m, &mut d, &[0.3, 0.0], m.ee_frame, OpSpaceBlock::PlanarXY, 0.05).unwrap();
+        operational_space_inertia(
+            &m,
+            &mut d,
+            &[0.3, 0.0],
+            m.ee_frame,
+            OpSpaceBlock::PlanarXY,
+            0.05,
+        )
+        .unwrap();
         assert!(d.lambda.iter().all(|v| v.is_finite()));
     }
 

@@ -3,8 +3,8 @@
 
 use nalgebra::DVector;
 
-use super::spatial::{Motion, inertia_mul};
 use super::Data;
+use super::spatial::{Motion, inertia_mul};
 use crate::model::Model;
 
 /// Forward and backward pass of RNEA; `gravity` switches the base
@@ -60,7 +60,13 @@ fn rnea_pass(
 }
 
 /// Inverse dynamics `τ = M(q) q̈ + C(q, q̇) q̇ + g(q)`, written to `data.tau`.
-pub fn rnea<'a>(model: &Model, data: &'a mut Data, q: &[f64], qd: &[f64], qdd: &[f64]) -> &'a DVector<f64> {
+pub fn rnea<'a>(
+    model: &Model,
+    data: &'a mut Data,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+) -> &'a DVector<f64> {
     rnea_pass(model, data, q, Some(qd), Some(qdd), true);
     &data.tau
 }

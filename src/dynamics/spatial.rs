@@ -65,7 +65,9 @@ impl Motion {
 
     #[inline(always)]
     pub fn to_vector(&self) -> Vector6<f64> {
-        Vector6::new(self.lin.x, self.lin.y, self.lin.z, self.ang.x, self.ang.y, self.ang.z)
+        Vector6::new(
+            self.lin.x, self.lin.y, self.lin.z, self.ang.x, self.ang.y, self.ang.z,
+        )
     }
 
     #[inline(always)]
@@ -101,7 +103,9 @@ impl Force {
 
     #[inline(always)]
     pub fn to_vector(&self) -> Vector6<f64> {
-        Vector6::new(self.lin.x, self.lin.y, self.lin.z, self.ang.x, self.ang.y, self.ang.z)
+        Vector6::new(
+            self.lin.x, self.lin.y, self.lin.z, self.ang.x, self.ang.y, self.ang.z,
+        )
     }
 
     #[inline(always)]
@@ -335,7 +339,8 @@ pub fn inertia_mul(b: &Body, v: &Motion) -> Force {
 pub fn inertia_matrix(b: &Body) -> Matrix6<f64> {
     let cx = b.com.cross_matrix();
     let mut out = Matrix6::zeros();
-    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * b.mass));
+    out.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(Matrix3::identity() * b.mass));
     out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-cx * b.mass));
     out.fixed_view_mut::<3, 3>(3, 0).copy_from(&(cx * b.mass));
     out.fixed_view_mut::<3, 3>(3, 3)
@@ -376,7 +381,8 @@ mod tests {
     fn action_matrix(x: &Se3) -> Matrix6<f64> {
         let mut m = Matrix6::zeros();
         m.fixed_view_mut::<3, 3>(0, 0).copy_from(&x.rot);
-        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(x.trans.cross_matrix() * x.rot));
+        m.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(x.trans.cross_matrix() * x.rot));
         m.fixed_view_mut::<3, 3>(3, 3).copy_from(&x.rot);
         m
     }

@@ -55,8 +55,11 @@ pub mod command_flags {
     pub const NONFINITE_GUARD: u32 = 1 << 2;
     /// Inverse kinematics for the Cartesian target did not converge.
     pub const IK_FAILED: u32 = 1 << 3;
+    /// The Cartesian target's orientation is part of the task (else only
+    /// its position is tracked and `quat_d` is informative).
+    pub const ORIENTATION: u32 = 1 << 4;
     /// All flags defined so far.
-    pub const ALL: u32 = SATURATED | SINGULAR | NONFINITE_GUARD | IK_FAILED;
+    pub const ALL: u32 = SATURATED | SINGULAR | NONFINITE_GUARD | IK_FAILED | ORIENTATION;
 }
 
 /// A slice does not fit the message's joint arrays.
@@ -448,7 +451,7 @@ mod tests {
     #[test]
     fn flags_are_distinct_bits() {
         assert_eq!(state_flags::ALL.count_ones(), 3);
-        assert_eq!(command_flags::ALL.count_ones(), 4);
+        assert_eq!(command_flags::ALL.count_ones(), 5);
         let mut s = StateMsg::zeroed();
         assert!(!s.is_final());
         s.set_flags(state_flags::FINAL | state_flags::SATURATED);

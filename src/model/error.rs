@@ -45,7 +45,9 @@ impl ModelError {
     /// Attaches a line number to an error that has none yet.
     pub fn at_line(mut self, l: Option<usize>) -> Self {
         match &mut self {
-            ModelError::Parse { line, .. } | ModelError::Invalid { line, .. } if line.is_none() => *line = l,
+            ModelError::Parse { line, .. } | ModelError::Invalid { line, .. } if line.is_none() => {
+                *line = l
+            }
             _ => {}
         }
         self

@@ -142,7 +142,9 @@ impl Body {
         let r = r.matrix();
         Body {
             mass: self.mass,
-            com: pose.transform_point(&nalgebra::Point3::from(self.com)).coords,
+            com: pose
+                .transform_point(&nalgebra::Point3::from(self.com))
+                .coords,
             inertia_com: r * self.inertia_com * r.transpose(),
         }
     }
@@ -217,7 +219,9 @@ impl Model {
     pub fn is_planar_xy(&self) -> bool {
         let mut rot = Vec::with_capacity(self.dof());
         for j in &self.joints {
-            let parent_rot = j.parent.map_or(nalgebra::UnitQuaternion::identity(), |p| rot[p]);
+            let parent_rot = j
+                .parent
+                .map_or(nalgebra::UnitQuaternion::identity(), |p| rot[p]);
             let r = parent_rot * j.placement.rotation;
             let a = r * j.axis;
             let ok = match j.kind {
@@ -319,12 +323,22 @@ impl ModelBuilder {
     pub fn build(mut self) -> Result<Model, ModelError> {
         let src = self.source.clone();
         if self.joints.is_empty() {
-            return Err(ModelError::invalid(&src, &self.name, "joints", "the model has no moving joint"));
+            return Err(ModelError::invalid(
+                &src,
+                &self.name,
+                "joints",
+                "the model has no moving joint",
+            ));
         }
         let mut names = std::collections::HashSet::new();
         for (k, j) in self.joints.iter_mut().enumerate() {
             if !names.insert(j.name.clone()) {
-                return Err(ModelError::invalid(&src, &j.name, "name", "duplicate joint name"));
+                return Err(ModelError::invalid(
+                    &src,
+                    &j.name,
+                    "name",
+                    "duplicate joint name",
+                ));
             }
             if let Some(p) = j.parent {
                 if p >= k {
@@ -338,7 +352,12 @@ impl ModelBuilder {
             }
             let n = j.axis.norm();
             if !n.is_finite() || n < 1e-9 {
-                return Err(ModelError::invalid(&src, &j.name, "axis", "joint axis is zero or not finite"));
+                return Err(ModelError::invalid(
+                    &src,
+                    &j.name,
+                    "axis",
+                    "joint axis is zero or not finite",
+                ));
             }
             if (n - 1.0).abs() > 1e-6 {
                 return Err(ModelError::invalid(
@@ -357,11 +376,21 @@ impl ModelBuilder {
                 }
             }
             if l.lower > l.upper {
-                return Err(ModelError::invalid(&src, &j.name, "limit", "lower limit exceeds upper limit"));
+                return Err(ModelError::invalid(
+                    &src,
+                    &j.name,
+                    "limit",
+                    "lower limit exceeds upper limit",
+                ));
             }
             for (field, v) in [("limit.velocity", l.velocity), ("limit.effort", l.effort)] {
                 if v.is_nan() || v < 0.0 {
-                    return Err(ModelError::invalid(&src, &j.name, field, "must be ≥ 0 (or absent)"));
+                    return Err(ModelError::invalid(
+                        &src,
+                        &j.name,
+                        field,
+                        "must be ≥ 0 (or absent)",
+                    ));
                 }
             }
             let f = &mut j.friction;
@@ -371,7 +400,12 @@ impl ModelBuilder {
                 ("friction.static", f.static_coulomb),
             ] {
                 if !v.is_finite() || v < 0.0 {
-                    return Err(ModelError::invalid(&src, &j.name, field, "must be finite and ≥ 0"));
+                    return Err(ModelError::invalid(
+                        &src,
+                        &j.name,
+                        field,
+                        "must be finite and ≥ 0",
+                    ));
                 }
             }
             if f.static_coulomb < f.coulomb {
@@ -384,11 +418,21 @@ impl ModelBuilder {
         let mut fnames = std::collections::HashSet::new();
         for f in &self.frames {
             if !fnames.insert(f.name.clone()) {
-                return Err(ModelError::invalid(&src, &f.name, "frame", "duplicate frame name"));
+                return Err(ModelError::invalid(
+                    &src,
+                    &f.name,
+                    "frame",
+                    "duplicate frame name",
+                ));
             }
             if let Some(p) = f.parent {
                 if p >= self.joints.len() {
-                    return Err(ModelError::invalid(&src, &f.name, "parent", "frame refers to a missing joint"));
+                    return Err(ModelError::invalid(
+                        &src,
+                        &f.name,
+                        "parent",
+                        "frame refers to a missing joint",
+                    ));
                 }
             }
             check_pose(&src, &f.name, "origin", &f.placement)?;
@@ -402,22 +446,35 @@ impl ModelBuilder {
             });
         }
         let ee_frame = match &self.ee_frame {
-            Some(name) => self.frames.iter().position(|f| &f.name == name).ok_or_else(|| {
-                ModelError::invalid(
-                    &src,
-                    name,
-                    "ee_frame",
-                    format!(
-                        "unknown frame; known frames: {}",
-                        self.frames.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", ")
-                    ),
-                )
-            })?,
+            Some(name) => self
+                .frames
+                .iter()
+                .position(|f| &f.name == name)
+                .ok_or_else(|| {
+                    ModelError::invalid(
+                        &src,
+                        name,
+                        "ee_frame",
+                        format!(
+                            "unknown frame; known frames: {}",
+                            self.frames
+                                .iter()
+                                .map(|f| f.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    )
+                })?,
             None => self.frames.len() - 1,
         };
         let gravity = self.gravity.unwrap_or(Vector3::from(DEFAULT_GRAVITY));
         if !gravity.iter().all(|v| v.is_finite()) {
-            return Err(ModelError::invalid(&src, &self.name, "gravity", "must be finite"));
+            return Err(ModelError::invalid(
+                &src,
+                &self.name,
+                "gravity",
+                "must be finite",
+            ));
         }
         Ok(Model {
             name: self.name,
@@ -455,7 +512,12 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
         return Err(ModelError::invalid(src, joint, "mass", "is not finite"));
     }
     if b.mass < 0.0 {
-        return Err(ModelError::invalid(src, joint, "mass", format!("is negative ({})", b.mass)));
+        return Err(ModelError::invalid(
+            src,
+            joint,
+            "mass",
+            format!("is negative ({})", b.mass),
+        ));
     }
     if !b.com.iter().all(|v| v.is_finite()) {
         return Err(ModelError::invalid(src, joint, "com", "is not finite"));
@@ -466,7 +528,12 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
     }
     let scale = i.abs().max().max(1e-12);
     if (i - i.transpose()).abs().max() > 1e-9 * scale {
-        return Err(ModelError::invalid(src, joint, "inertia", "is not symmetric"));
+        return Err(ModelError::invalid(
+            src,
+            joint,
+            "inertia",
+            "is not symmetric",
+        ));
     }
     let eig = nalgebra::SymmetricEigen::new(*i).eigenvalues;
     let tol = 1e-9 * scale;
@@ -475,7 +542,10 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
             src,
             joint,
             "inertia",
-            format!("is not positive semi-definite (eigenvalues {:.3e}, {:.3e}, {:.3e})", eig[0], eig[1], eig[2]),
+            format!(
+                "is not positive semi-definite (eigenvalues {:.3e}, {:.3e}, {:.3e})",
+                eig[0], eig[1], eig[2]
+            ),
         ));
     }
     let (a, bb, c) = (eig[0], eig[1], eig[2]);
@@ -498,7 +568,11 @@ pub fn check_body_with(src: &str, joint: &str, b: &Body, triangle: bool) -> Resu
 /// into `file:line` with it). Offsets past the end give the last line.
 pub fn line_at(text: &str, offset: usize) -> usize {
     let end = offset.min(text.len());
-    text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
+    text.as_bytes()[..end]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
 }
 
 #[cfg(test)]
@@ -509,7 +583,11 @@ mod tests {
         Body {
             mass: m,
             com: Vector3::new(l / 2.0, 0.0, 0.0),
-            inertia_com: Matrix3::from_diagonal(&Vector3::new(0.0, m * l * l / 12.0, m * l * l / 12.0)),
+            inertia_com: Matrix3::from_diagonal(&Vector3::new(
+                0.0,
+                m * l * l / 12.0,
+                m * l * l / 12.0,
+            )),
         }
     }
 
@@ -539,7 +617,10 @@ mod tests {
     #[test]
     fn transformed_body_moves_com_and_rotates_inertia() {
         let b = rod(2.0, 1.0);
-        let pose = Isometry3::new(Vector3::new(0.0, 1.0, 0.0), Vector3::z() * std::f64::consts::FRAC_PI_2);
+        let pose = Isometry3::new(
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::z() * std::f64::consts::FRAC_PI_2,
+        );
         let t = b.transformed(&pose);
         assert!((t.com - Vector3::new(0.0, 1.5, 0.0)).norm() < 1e-12);
         assert!(t.inertia_com[(1, 1)].abs() < 1e-12);

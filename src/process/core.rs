@@ -27,6 +27,7 @@ pub struct TrackingStats {
     cart_samples: u64,
     cart_sq: f64,
     cart_max: f64,
+    rot_samples: u64,
     rot_sq: f64,
     rot_max: f64,
 }
@@ -42,6 +43,7 @@ impl TrackingStats {
             cart_samples: 0,
             cart_sq: 0.0,
             cart_max: 0.0,
+            rot_samples: 0,
             rot_sq: 0.0,
             rot_max: 0.0,
         }
@@ -60,15 +62,18 @@ impl TrackingStats {
         }
     }
 
-    fn cartesian(&mut self, t: f64, pos_err: f64, rot_err: f64) {
+    fn cartesian(&mut self, t: f64, pos_err: f64, rot_err: Option<f64>) {
         if t < self.skip_until {
             return;
         }
         self.cart_samples += 1;
         self.cart_sq += pos_err * pos_err;
         self.cart_max = self.cart_max.max(pos_err);
-        self.rot_sq += rot_err * rot_err;
-        self.rot_max = self.rot_max.max(rot_err);
+        if let Some(r) = rot_err {
+            self.rot_samples += 1;
+            self.rot_sq += r * r;
+            self.rot_max = self.rot_max.max(r);
+        }
     }
 }
 
@@ -91,7 +96,8 @@ pub struct Summary {
     pub joint_rms_error_rad: Vec<f64>,
     pub joint_max_error_rad: Vec<f64>,
     pub joint_final_error_rad: Vec<f64>,
-    /// `None` for joint-space references.
+    /// `None` for joint-space references. For Cartesian laws the joint
+    /// errors above are against the null-space posture they report as q_d.
     pub cartesian_rms_error_m: Option<f64>,
     pub cartesian_max_error_m: Option<f64>,
     pub orientation_rms_error_rad: Option<f64>,
@@ -184,7 +190,11 @@ impl PlantCore {
         self.non_finite += report.non_finite as u64;
         let seq = self.state.seq + 1;
         self.write_state(seq);
-        self.state.flags = if report.saturated { state_flags::SATURATED } else { 0 };
+        self.state.flags = if report.saturated {
+            state_flags::SATURATED
+        } else {
+            0
+        };
         self.state.t_pub_ns = t_pub_ns;
         &self.state
     }
@@ -206,8 +216,12 @@ impl PlantCore {
             dynamics::forward_kinematics(m, &mut self.fk, self.plant.q.as_slice());
             let f = self.fk.o_m_f[m.ee_frame];
             let pos = (Vector3::from(x) - f.trans).norm();
-            let rd = UnitQuaternion::from_quaternion(Quaternion::new(quat[3], quat[0], quat[1], quat[2]));
-            let rot = rotation_log(&(rd.to_rotation_matrix().matrix() * f.rot.transpose())).norm();
+            let rot = (c.flags & command_flags::ORIENTATION != 0).then(|| {
+                let rd = UnitQuaternion::from_quaternion(Quaternion::new(
+                    quat[3], quat[0], quat[1], quat[2],
+                ));
+                rotation_log(&(rd.to_rotation_matrix().matrix() * f.rot.transpose())).norm()
+            });
             self.stats.cartesian(t, pos, rot);
         }
     }
@@ -232,8 +246,9 @@ impl PlantCore {
             joint_final_error_rad: s.joint_final.iter().copied().collect(),
             cartesian_rms_error_m: cart.then(|| (s.cart_sq / c).sqrt()),
             cartesian_max_error_m: cart.then_some(s.cart_max),
-            orientation_rms_error_rad: cart.then(|| (s.rot_sq / c).sqrt()),
-            orientation_max_error_rad: cart.then_some(s.rot_max),
+            orientation_rms_error_rad: (s.rot_samples > 0)
+                .then(|| (s.rot_sq / s.rot_samples as f64).sqrt()),
+            orientation_max_error_rad: (s.rot_samples > 0).then_some(s.rot_max),
             skip_transient_s: s.skip_until,
             final_q: self.plant.q.iter().copied().collect(),
         }
@@ -270,7 +285,8 @@ impl ControllerCore {
     /// The caller stamps `t_sent_ns` just before publishing.
     pub fn answer(&mut self, state: &StateMsg, received_ns: u64) -> &mut CommandMsg {
         let n = self.out.dof();
-        self.controller.compute(state.t_plant, &state.q[..n], &state.qd[..n], &mut self.out);
+        self.controller
+            .compute(state.t_plant, &state.q[..n], &state.qd[..n], &mut self.out);
         let c = &mut self.cmd;
         *c = CommandMsg::answering(state, received_ns);
         c.dof = n as u32;
@@ -280,6 +296,11 @@ impl ControllerCore {
         if let Some((p, r)) = self.out.x_d() {
             c.set_cartesian([p.x, p.y, p.z], [r.i, r.j, r.k, r.w]);
         }
+        let orientation = if self.out.x_d_tracks_orientation {
+            command_flags::ORIENTATION
+        } else {
+            0
+        };
         let f = self.out.flags;
         let map = [
             (control::SATURATED, command_flags::SATURATED),
@@ -287,7 +308,10 @@ impl ControllerCore {
             (control::NONFINITE_GUARD, command_flags::NONFINITE_GUARD),
             (control::IK_FAILED, command_flags::IK_FAILED),
         ];
-        c.flags = map.iter().filter(|(a, _)| f & a != 0).fold(0, |acc, (_, b)| acc | b);
+        c.flags = map
+            .iter()
+            .filter(|(a, _)| f & a != 0)
+            .fold(orientation, |acc, (_, b)| acc | b);
         c
     }
 }
@@ -295,7 +319,10 @@ impl ControllerCore {
 /// Runs an experiment's closed loop in this thread, plant and controller
 /// chained directly (the lockstep semantics without transport): the command
 /// answering state k is applied at tick k+1. Bit-reproducible.
-pub fn run_lockstep_in_process(exp: &Experiment, skip_transient: f64) -> Result<Summary, crate::config::BuildError> {
+pub fn run_lockstep_in_process(
+    exp: &Experiment,
+    skip_transient: f64,
+) -> Result<Summary, crate::config::BuildError> {
     let mut plant = PlantCore::new(exp, skip_transient);
     let mut ctrl = ControllerCore::new(exp.build_controller()?);
     for _ in 0..exp.ticks {

@@ -102,11 +102,18 @@ fn percentiles(h: &hdrhistogram::Histogram<u64>) -> [u64; 3] {
 /// Runs the plant side of `exp` until its last tick (or SIGINT/SIGTERM).
 pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
     let realtime = exp.clock == ClockMode::Realtime;
-    let ep = Endpoint::builder(&exp.name).node_name("plant").events(true).create()?;
+    let ep = Endpoint::builder(&exp.name)
+        .node_name("plant")
+        .events(true)
+        .create()?;
     let (states, commands) = ep.plant_ports()?;
     let mut core = PlantCore::new(exp, 0.0);
     let rt = if realtime {
-        Some(rt::apply(&rt_settings(exp, exp.realtime.plant_core, exp.realtime.priority))?)
+        Some(rt::apply(&rt_settings(
+            exp,
+            exp.realtime.plant_core,
+            exp.realtime.priority,
+        ))?)
     } else {
         None
     };
@@ -117,10 +124,18 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
         match commands.wait_for_answer_timeout(0, WaitStrategy::Event, 20_000_000) {
             WaitOutcome::Received(c) => break c,
             WaitOutcome::Terminated => {
-                return Ok(PlantOutcome { summary: core.summary(), interrupted: true, rt, lateness_ns: None, overruns: 0 });
+                return Ok(PlantOutcome {
+                    summary: core.summary(),
+                    interrupted: true,
+                    rt,
+                    lateness_ns: None,
+                    overruns: 0,
+                });
             }
             WaitOutcome::Timeout if now_ns() - start > STARTUP_TIMEOUT_NS => {
-                return Err(ProcessError::NoController { experiment: exp.name.clone() });
+                return Err(ProcessError::NoController {
+                    experiment: exp.name.clone(),
+                });
             }
             WaitOutcome::Timeout => {}
         }
@@ -151,7 +166,11 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
             let seq = core.state().seq;
             let cmd = match pending.take() {
                 Some(c) => c,
-                None => match commands.wait_for_answer_timeout(seq, WaitStrategy::Event, LOCKSTEP_ANSWER_TIMEOUT_NS) {
+                None => match commands.wait_for_answer_timeout(
+                    seq,
+                    WaitStrategy::Event,
+                    LOCKSTEP_ANSWER_TIMEOUT_NS,
+                ) {
                     WaitOutcome::Received(c) => c,
                     WaitOutcome::Timeout => return Err(ProcessError::ControllerLost { tick: seq }),
                     WaitOutcome::Terminated => {
@@ -185,12 +204,23 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
 /// SIGINT/SIGTERM, or the plant falls silent).
 pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessError> {
     let realtime = exp.clock == ClockMode::Realtime;
-    let strategy = if realtime { controller_wait(exp) } else { WaitStrategy::Event };
-    let ep = Endpoint::builder(&exp.name).node_name("controller").events(true).create()?;
+    let strategy = if realtime {
+        controller_wait(exp)
+    } else {
+        WaitStrategy::Event
+    };
+    let ep = Endpoint::builder(&exp.name)
+        .node_name("controller")
+        .events(true)
+        .create()?;
     let (states, commands) = ep.controller_ports()?;
     let mut core = ControllerCore::new(exp.build_controller()?);
     let rt = if realtime {
-        Some(rt::apply(&rt_settings(exp, exp.realtime.controller_core, exp.realtime.priority - 1))?)
+        Some(rt::apply(&rt_settings(
+            exp,
+            exp.realtime.controller_core,
+            exp.realtime.priority - 1,
+        ))?)
     } else {
         None
     };
@@ -203,7 +233,11 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
     let mut ticks = 0;
     let mut interrupted = false;
     loop {
-        let limit = if last_seq.is_some() { silence } else { STARTUP_TIMEOUT_NS };
+        let limit = if last_seq.is_some() {
+            silence
+        } else {
+            STARTUP_TIMEOUT_NS
+        };
         match states.wait(strategy, expected, last_rx.saturating_add(limit)) {
             WaitOutcome::Received(s) => {
                 let t_rx = now_ns();
@@ -227,7 +261,9 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
             }
             WaitOutcome::Timeout => {
                 return Err(match last_seq {
-                    None => ProcessError::NoPlant { experiment: exp.name.clone() },
+                    None => ProcessError::NoPlant {
+                        experiment: exp.name.clone(),
+                    },
                     Some(l) => ProcessError::PlantLost {
                         last_seq: l,
                         silent_ms: (now_ns() - last_rx) / 1_000_000,

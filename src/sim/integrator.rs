@@ -42,8 +42,14 @@ impl IntegratorWorkspace {
 impl Integrator {
     /// Advances `(q, q̇)` by `h`. `accel(q, q̇, q̈_out)` evaluates the forward
     /// dynamics.
-    pub fn step<F>(self, q: &mut [f64], qd: &mut [f64], h: f64, ws: &mut IntegratorWorkspace, mut accel: F)
-    where
+    pub fn step<F>(
+        self,
+        q: &mut [f64],
+        qd: &mut [f64],
+        h: f64,
+        ws: &mut IntegratorWorkspace,
+        mut accel: F,
+    ) where
         F: FnMut(&[f64], &[f64], &mut [f64]),
     {
         let n = q.len();
@@ -59,7 +65,12 @@ impl Integrator {
                 // Stage s evaluates at x + c_s h k_{s-1}, c = (0, ½, ½, 1).
                 let c = [0.0, 0.5 * h, 0.5 * h, h];
                 for s in 0..4 {
-                    let IntegratorWorkspace { q: qs, qd: vs, kq, kv } = ws;
+                    let IntegratorWorkspace {
+                        q: qs,
+                        qd: vs,
+                        kq,
+                        kv,
+                    } = ws;
                     if s == 0 {
                         qs.as_mut_slice().copy_from_slice(q);
                         vs.as_mut_slice().copy_from_slice(qd);
@@ -75,7 +86,8 @@ impl Integrator {
                 let w = h / 6.0;
                 for i in 0..n {
                     q[i] += w * (ws.kq[0][i] + 2.0 * ws.kq[1][i] + 2.0 * ws.kq[2][i] + ws.kq[3][i]);
-                    qd[i] += w * (ws.kv[0][i] + 2.0 * ws.kv[1][i] + 2.0 * ws.kv[2][i] + ws.kv[3][i]);
+                    qd[i] +=
+                        w * (ws.kv[0][i] + 2.0 * ws.kv[1][i] + 2.0 * ws.kv[2][i] + ws.kv[3][i]);
                 }
             }
         }
@@ -89,7 +101,10 @@ mod tests {
     #[test]
     fn harmonic_oscillator_orders() {
         // q̈ = −q, exact q(t) = cos t.
-        for (scheme, tol) in [(Integrator::Rk4, 1e-9), (Integrator::SemiImplicitEuler, 1e-2)] {
+        for (scheme, tol) in [
+            (Integrator::Rk4, 1e-9),
+            (Integrator::SemiImplicitEuler, 1e-2),
+        ] {
             let mut q = [1.0];
             let mut qd = [0.0];
             let mut ws = IntegratorWorkspace::new(1);

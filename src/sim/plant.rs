@@ -125,7 +125,12 @@ impl Plant {
     /// A plant at rest at `q0`.
     pub fn new(model: Model, options: PlantOptions, q0: &[f64]) -> Self {
         let n = model.dof();
-        assert_eq!(q0.len(), n, "initial q has {} entries, the model has {n} joints", q0.len());
+        assert_eq!(
+            q0.len(),
+            n,
+            "initial q has {} entries, the model has {n} joints",
+            q0.len()
+        );
         let mut data = Data::new(&model);
         dynamics::crba(&model, &mut data, q0);
         let w = 2.0 * std::f64::consts::PI * options.limits.natural_frequency_hz;
@@ -169,7 +174,12 @@ impl Plant {
     /// report says so (the caller decides about safe mode).
     pub fn step(&mut self, tau: &[f64], dt: f64) -> StepReport {
         let n = self.model.dof();
-        assert_eq!(tau.len(), n, "torque command has {} entries, the model has {n} joints", tau.len());
+        assert_eq!(
+            tau.len(),
+            n,
+            "torque command has {} entries, the model has {n} joints",
+            tau.len()
+        );
         let mut report = StepReport::default();
         if tau.iter().any(|v| !v.is_finite()) {
             report.non_finite = true;
@@ -177,7 +187,11 @@ impl Plant {
         } else {
             for (i, (&t, j)) in tau.iter().zip(&self.model.joints).enumerate() {
                 let e = j.limits.effort;
-                let clipped = if self.options.saturate { t.clamp(-e, e) } else { t };
+                let clipped = if self.options.saturate {
+                    t.clamp(-e, e)
+                } else {
+                    t
+                };
                 report.saturated |= clipped != t;
                 self.tau_applied[i] = clipped;
             }
@@ -198,14 +212,24 @@ impl Plant {
             ..
         } = self;
         for _ in 0..options.substeps {
-            options.integrator.step(q.as_mut_slice(), qd.as_mut_slice(), h, ws, |q, qd, qdd| {
-                external_torque(model, options, limit_k, limit_d, q, qd, friction.as_mut_slice());
-                for i in 0..q.len() {
-                    total[i] = tau_applied[i] + friction[i];
-                }
-                let a = dynamics::aba(model, data, q, qd, total.as_slice());
-                qdd.copy_from_slice(a.as_slice());
-            });
+            options
+                .integrator
+                .step(q.as_mut_slice(), qd.as_mut_slice(), h, ws, |q, qd, qdd| {
+                    external_torque(
+                        model,
+                        options,
+                        limit_k,
+                        limit_d,
+                        q,
+                        qd,
+                        friction.as_mut_slice(),
+                    );
+                    for i in 0..q.len() {
+                        total[i] = tau_applied[i] + friction[i];
+                    }
+                    let a = dynamics::aba(model, data, q, qd, total.as_slice());
+                    qdd.copy_from_slice(a.as_slice());
+                });
         }
         self.t += dt;
         report
@@ -213,7 +237,12 @@ impl Plant {
 
     /// Total energy `(kinetic, potential)` of the current state.
     pub fn energy(&mut self) -> (f64, f64) {
-        dynamics::energy(&self.model, &mut self.data, self.q.as_slice(), self.qd.as_slice())
+        dynamics::energy(
+            &self.model,
+            &mut self.data,
+            self.q.as_slice(),
+            self.qd.as_slice(),
+        )
     }
 }
 
@@ -234,7 +263,12 @@ fn external_torque(
         let mut t = 0.0;
         let v = qd[i];
         if fr.enabled && !j.friction.is_zero() {
-            t -= dynamics::friction::joint_friction(&j.friction, v, fr.smoothing, fr.stribeck_velocity);
+            t -= dynamics::friction::joint_friction(
+                &j.friction,
+                v,
+                fr.smoothing,
+                fr.stribeck_velocity,
+            );
         }
         if lim.enabled {
             let (lo, hi) = (j.limits.lower, j.limits.upper);
@@ -277,12 +311,27 @@ mod tests {
             p.step(&[0.0, 0.0], 1e-3);
         }
         let (k1, p1) = p.energy();
-        assert!(((k1 + p1) - (k0 + p0)).abs() < 1e-8, "energy drift {}", (k1 + p1) - (k0 + p0));
-        let mut fine = Plant::new(m, PlantOptions { substeps: 4, ..frictionless() }, &[0.3, 0.2]);
+        assert!(
+            ((k1 + p1) - (k0 + p0)).abs() < 1e-8,
+            "energy drift {}",
+            (k1 + p1) - (k0 + p0)
+        );
+        let mut fine = Plant::new(
+            m,
+            PlantOptions {
+                substeps: 4,
+                ..frictionless()
+            },
+            &[0.3, 0.2],
+        );
         for _ in 0..1000 {
             fine.step(&[0.0, 0.0], 1e-3);
         }
-        assert!((&fine.q - &p.q).amax() < 1e-7, "{}", (&fine.q - &p.q).amax());
+        assert!(
+            (&fine.q - &p.q).amax() < 1e-7,
+            "{}",
+            (&fine.q - &p.q).amax()
+        );
     }
 
     #[test]
@@ -307,7 +356,11 @@ mod tests {
         let mut m = test_models::planar2r();
         m.gravity = nalgebra::Vector3::zeros();
         for j in &mut m.joints {
-            j.friction = crate::model::Friction { viscous: 0.1, coulomb: 0.5, static_coulomb: 0.8 };
+            j.friction = crate::model::Friction {
+                viscous: 0.1,
+                coulomb: 0.5,
+                static_coulomb: 0.8,
+            };
         }
         let mut p = Plant::new(m, PlantOptions::default(), &[0.0, 0.0]);
         let mut flips = 0;
@@ -320,7 +373,11 @@ mod tests {
             last = p.qd[0];
         }
         assert_eq!(flips, 0);
-        assert!(p.qd[0].abs() < 0.02 && p.qd[0] > 0.0, "creep velocity {}", p.qd[0]);
+        assert!(
+            p.qd[0].abs() < 0.02 && p.qd[0] > 0.0,
+            "creep velocity {}",
+            p.qd[0]
+        );
         // above the breakaway level it accelerates freely
         let mut fast = p.clone();
         for _ in 0..500 {
@@ -334,13 +391,23 @@ mod tests {
         let mut m = test_models::planar2r();
         m.gravity = nalgebra::Vector3::zeros();
         m.joints[1].limits.upper = 0.5;
-        let opts = PlantOptions { friction: PlantFriction { enabled: false, ..Default::default() }, ..Default::default() };
+        let opts = PlantOptions {
+            friction: PlantFriction {
+                enabled: false,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut p = Plant::new(m, opts, &[0.0, 0.0]);
         for _ in 0..3000 {
             p.step(&[0.0, 1.0], 1e-3);
         }
         // static balance: K δ = τ (the coupling to joint 1 shifts it a little)
         let delta = 1.0 / p.limit_stiffness()[1];
-        assert!(p.q[1] > 0.5 && (p.q[1] - 0.5 - delta).abs() < 0.2 * delta, "q2 = {}, δ = {delta}", p.q[1]);
+        assert!(
+            p.q[1] > 0.5 && (p.q[1] - 0.5 - delta).abs() < 0.2 * delta,
+            "q2 = {}, δ = {delta}",
+            p.q[1]
+        );
     }
 }
