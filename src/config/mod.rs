@@ -291,12 +291,14 @@ impl Experiment {
     /// relative paths inside resolve against its directory.
     pub fn from_str(text: &str, path: &Path, overrides: &Overrides) -> Result<Self, ConfigError> {
         let shown = path.display().to_string();
-        let err = |keys: &[&str], message: String| ConfigError::Invalid {
+        // `lines`: the key whose line is reported; `key`: the key named.
+        let at = |lines: &[&str], key: &str, message: String| ConfigError::Invalid {
             path: shown.clone(),
-            line: key_line(text, keys),
-            key: keys.join("."),
+            line: key_line(text, lines),
+            key: key.into(),
             message,
         };
+        let err = |keys: &[&str], message: String| at(keys, &keys.join("."), message);
         let raw: RawFile = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|s| crate::model::line_at(text, s.start));
             ConfigError::Invalid {
@@ -518,33 +520,25 @@ impl Experiment {
         };
         // Build the reference and the controller once now, so that every
         // mistake in them is reported at load time with its key.
+        // The line is the offending key's; the key named is the section
+        // (the message itself already says `controller.<field>`).
         exp.build_controller().map_err(|e| match e {
             BuildError::Trajectory(t) => {
-                let section = if matches!(exp.trajectory, TrajectorySection::Joint(_)) {
-                    "joint"
-                } else {
-                    "cartesian"
+                let section = match exp.trajectory {
+                    TrajectorySection::Joint(_) => "joint",
+                    TrajectorySection::Cartesian(_) => "cartesian",
                 };
-                let mut e = err(&["trajectory", section], t.to_string());
-                if let ConfigError::Invalid { key, .. } = &mut e {
-                    *key = "trajectory".into();
-                }
-                e
+                at(&["trajectory", section], "trajectory", t.to_string())
             }
             BuildError::Control(c) => {
                 let field = match &c {
                     ControlError::Count { field, .. } | ControlError::InvalidGain { field, .. } => {
-                        Some(field.as_str())
+                        field.as_str()
                     }
-                    ControlError::InvalidParameter { field, .. } => Some(*field),
-                    _ => None,
+                    ControlError::InvalidParameter { field, .. } => field,
+                    _ => "law",
                 };
-                let mut e = err(&["controller", field.unwrap_or("law")], c.to_string());
-                if let ConfigError::Invalid { key, .. } = &mut e {
-                    // the message already says `controller.<field>`
-                    *key = "controller".into();
-                }
-                e
+                at(&["controller", field], "controller", c.to_string())
             }
         })?;
         Ok(exp)

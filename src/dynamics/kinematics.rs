@@ -19,8 +19,17 @@ pub enum ReferenceFrame {
 
 /// Joint and frame placements at `q`: fills `li_m_i`, `o_m_i` and `o_m_f`
 /// (`X_world_k = X_world_parent · placement_k · joint_k(q_k)`).
-pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
-    let n = model.dof();
+pub fn forward_kinematics(_model: &Model, data: &mut Data, q: &[f64]) {
+    joint_kinematics(data, q);
+    for k in 0..data.frames.len() {
+        frame_world_placement(data, k);
+    }
+}
+
+/// `li_m_i` and the joints' world poses at `q`.
+#[inline]
+fn joint_kinematics(data: &mut Data, q: &[f64]) {
+    let n = data.joints.len();
     assert_eq!(
         q.len(),
         n,
@@ -30,16 +39,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) {
     for i in 0..n {
         data.li_m_i[i] = data.joints[i].transform(q[i]);
     }
-    world_placements(data);
-}
-
-/// World poses of joints and frames from the current `li_m_i` (which
-/// [`forward_kinematics`], CRBA, RNEA and ABA all leave behind).
-pub(crate) fn world_placements(data: &mut Data) {
     joint_world_placements(data);
-    for k in 0..data.frames.len() {
-        frame_world_placement(data, k);
-    }
 }
 
 /// World poses of the joints only, from the current `li_m_i`.
@@ -69,17 +69,7 @@ pub(crate) fn frame_world_placement(data: &mut Data, k: usize) {
 /// many frames). Other frames' poses in `data.o_m_f` are left stale.
 #[inline]
 pub(crate) fn kinematics_to_frame(data: &mut Data, q: &[f64], frame: usize) {
-    let n = data.joints.len();
-    assert_eq!(
-        q.len(),
-        n,
-        "q has {} entries, the model has {n} joints",
-        q.len()
-    );
-    for i in 0..n {
-        data.li_m_i[i] = data.joints[i].transform(q[i]);
-    }
-    joint_world_placements(data);
+    joint_kinematics(data, q);
     frame_world_placement(data, frame);
 }
 
