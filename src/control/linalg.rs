@@ -58,59 +58,7 @@ pub(crate) fn mul_add2(
     }
 }
 
-/// Damped least squares `out = Jᵀ (J Jᵀ + λ² 1)⁻¹ x` on the first `k`
-/// rows (the damped pseudo-inverse of [`ik_dls`](crate::dynamics::ik::ik_dls); `λ = 0` is the right
-/// pseudo-inverse, `J⁻¹` for square `J`). `false` (and `out` untouched)
-/// when the k×k system is not positive definite.
-pub(crate) fn dls_solve(
-    j: &DMatrix<f64>,
-    k: usize,
-    x: &Vector6<f64>,
-    damping: f64,
-    out: &mut DVector<f64>,
-) -> bool {
-    fn go<const K: usize>(
-        j: &DMatrix<f64>,
-        x: &Vector6<f64>,
-        damping: f64,
-        out: &mut DVector<f64>,
-    ) -> bool {
-        let n = j.ncols();
-        let mut a = SMatrix::<f64, K, K>::zeros();
-        for r in 0..K {
-            for s in r..K {
-                let mut acc = 0.0;
-                for c in 0..n {
-                    acc += j[(r, c)] * j[(s, c)];
-                }
-                a[(r, s)] = acc;
-                a[(s, r)] = acc;
-            }
-            a[(r, r)] += damping * damping;
-        }
-        let b = SVector::<f64, K>::from_fn(|r, _| x[r]);
-        let Some(y) = a.cholesky().map(|c| c.solve(&b)) else {
-            return false;
-        };
-        if !y.iter().all(|v| v.is_finite()) {
-            return false;
-        }
-        for c in 0..n {
-            let mut acc = 0.0;
-            for r in 0..K {
-                acc += j[(r, c)] * y[r];
-            }
-            out[c] = acc;
-        }
-        true
-    }
-    match k {
-        2 => go::<2>(j, x, damping, out),
-        3 => go::<3>(j, x, damping, out),
-        6 => go::<6>(j, x, damping, out),
-        _ => false,
-    }
-}
+pub(crate) use crate::dynamics::ik::dls_solve;
 
 /// `out = J⁻¹ x` for a square task (`k` rows, `k` joints) by LU with
 /// partial pivoting; `false` when `J` is singular to working precision.

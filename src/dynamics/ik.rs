@@ -87,30 +87,6 @@ pub fn ik_dls(
     q: &mut [f64],
     opts: &IkOptions,
 ) -> IkResult {
-    /// Δq = Jᵀ (J Jᵀ + λ² 1)⁻¹ e on the first K rows.
-    fn step<const K: usize>(
-        j: &DMatrix<f64>,
-        e: &Vector6<f64>,
-        damping: f64,
-        dq: &mut DVector<f64>,
-    ) -> bool {
-        let n = j.ncols();
-        let mut a = SMatrix::<f64, K, K>::zeros();
-        for r in 0..K {
-            for s in 0..K {
-                a[(r, s)] = (0..n).map(|c| j[(r, c)] * j[(s, c)]).sum();
-            }
-            a[(r, r)] += damping * damping;
-        }
-        let ek = SVector::<f64, K>::from_fn(|r, _| e[r]);
-        let Some(y) = a.cholesky().map(|c| c.solve(&ek)) else {
-            return false;
-        };
-        for c in 0..n {
-            dq[c] = (0..K).map(|r| j[(r, c)] * y[r]).sum();
-        }
-        true
-    }
     let mut result = IkResult {
         converged: false,
         iterations: 0,
@@ -137,12 +113,13 @@ pub fn ik_dls(
         if it == opts.max_iterations {
             break;
         }
-        let ok = match opts.block {
-            OpSpaceBlock::Linear => step::<3>(&data.jacobian, &e, opts.damping, &mut data.tmp),
-            OpSpaceBlock::PlanarXY => step::<2>(&data.jacobian, &e, opts.damping, &mut data.tmp),
-            OpSpaceBlock::Full => step::<6>(&data.jacobian, &e, opts.damping, &mut data.tmp),
-        };
-        if !ok {
+        if !dls_solve(
+            &data.jacobian,
+            opts.block.dim(),
+            &e,
+            opts.damping,
+            &mut data.tmp,
+        ) {
             break;
         }
         let largest = data.tmp.amax();
@@ -156,6 +133,60 @@ pub fn ik_dls(
         }
     }
     result
+}
+
+/// Damped least squares `out = Jᵀ (J Jᵀ + λ² 1)⁻¹ x` on the first `k`
+/// rows (the damped pseudo-inverse of [`ik_dls`]; `λ = 0` is the right
+/// pseudo-inverse, `J⁻¹` for square `J`). `false` (and `out` untouched)
+/// when the k×k system is not positive definite.
+pub fn dls_solve(
+    j: &DMatrix<f64>,
+    k: usize,
+    x: &Vector6<f64>,
+    damping: f64,
+    out: &mut DVector<f64>,
+) -> bool {
+    fn go<const K: usize>(
+        j: &DMatrix<f64>,
+        x: &Vector6<f64>,
+        damping: f64,
+        out: &mut DVector<f64>,
+    ) -> bool {
+        let n = j.ncols();
+        let mut a = SMatrix::<f64, K, K>::zeros();
+        for r in 0..K {
+            for s in r..K {
+                let mut acc = 0.0;
+                for c in 0..n {
+                    acc += j[(r, c)] * j[(s, c)];
+                }
+                a[(r, s)] = acc;
+                a[(s, r)] = acc;
+            }
+            a[(r, r)] += damping * damping;
+        }
+        let b = SVector::<f64, K>::from_fn(|r, _| x[r]);
+        let Some(y) = a.cholesky().map(|c| c.solve(&b)) else {
+            return false;
+        };
+        if !y.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        for c in 0..n {
+            let mut acc = 0.0;
+            for r in 0..K {
+                acc += j[(r, c)] * y[r];
+            }
+            out[c] = acc;
+        }
+        true
+    }
+    match k {
+        2 => go::<2>(j, x, damping, out),
+        3 => go::<3>(j, x, damping, out),
+        6 => go::<6>(j, x, damping, out),
+        _ => false,
+    }
 }
 
 /// Both closed-form solutions `[elbow_up, elbow_down]` (`q₂ ≥ 0` first) of a
