@@ -136,6 +136,36 @@ fn check_dof(dof: usize) -> Result<u32, DofError> {
     }
 }
 
+/// `validate` and the flag helpers, shared by both messages.
+macro_rules! dof_and_flags {
+    ($msg:ty) => {
+        impl $msg {
+            /// `dof` is within [`MAX_DOF`].
+            pub fn validate(&self) -> Result<(), DofError> {
+                check_dof(self.dof as usize).map(|_| ())
+            }
+
+            /// True if all bits of `mask` are set.
+            pub fn has_flags(&self, mask: u32) -> bool {
+                self.flags & mask == mask
+            }
+
+            /// Set the bits of `mask`.
+            pub fn set_flags(&mut self, mask: u32) {
+                self.flags |= mask;
+            }
+
+            /// Clear the bits of `mask`.
+            pub fn clear_flags(&mut self, mask: u32) {
+                self.flags &= !mask;
+            }
+        }
+    };
+}
+
+dof_and_flags!(StateMsg);
+dof_and_flags!(CommandMsg);
+
 /// Plant → controller: the state at tick `seq`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -225,26 +255,6 @@ impl StateMsg {
     /// The valid applied torques.
     pub fn tau_applied(&self) -> &[f64] {
         active(&self.tau_applied, self.dof)
-    }
-
-    /// `dof` is within [`MAX_DOF`].
-    pub fn validate(&self) -> Result<(), DofError> {
-        check_dof(self.dof as usize).map(|_| ())
-    }
-
-    /// True if all bits of `mask` are set.
-    pub fn has_flags(&self, mask: u32) -> bool {
-        self.flags & mask == mask
-    }
-
-    /// Set the bits of `mask`.
-    pub fn set_flags(&mut self, mask: u32) {
-        self.flags |= mask;
-    }
-
-    /// Clear the bits of `mask`.
-    pub fn clear_flags(&mut self, mask: u32) {
-        self.flags &= !mask;
     }
 
     /// Last state of the run ([`state_flags::FINAL`]).
@@ -374,26 +384,6 @@ impl CommandMsg {
     /// The valid desired velocities.
     pub fn qd_d(&self) -> &[f64] {
         active(&self.qd_d, self.dof)
-    }
-
-    /// `dof` is within [`MAX_DOF`].
-    pub fn validate(&self) -> Result<(), DofError> {
-        check_dof(self.dof as usize).map(|_| ())
-    }
-
-    /// True if all bits of `mask` are set.
-    pub fn has_flags(&self, mask: u32) -> bool {
-        self.flags & mask == mask
-    }
-
-    /// Set the bits of `mask`.
-    pub fn set_flags(&mut self, mask: u32) {
-        self.flags |= mask;
-    }
-
-    /// Clear the bits of `mask`.
-    pub fn clear_flags(&mut self, mask: u32) {
-        self.flags &= !mask;
     }
 }
 
