@@ -8,6 +8,7 @@ pub mod config;
 pub mod control;
 pub mod dynamics;
 pub mod ipc;
+pub mod log;
 pub mod model;
 pub mod process;
 pub mod rt;

@@ -1,7 +1,10 @@
-//! One closed-loop tick — plant step, controller step, and the IPC publish
-//! and receive on both sides — must not allocate, for every control law.
-//! Both ends run in this thread over real iceoryx2 services (a counting
-//! allocator sees every allocation of the thread).
+//! One closed-loop tick — plant step, controller step, the IPC publish
+//! and receive on both sides, and the per-tick instruments the loops use
+//! (latency histograms and the telemetry push to the recorder's forwarder
+//! thread) — must not allocate, for every control law. Both ends run in
+//! this thread over real iceoryx2 services (a counting allocator sees every
+//! allocation of the thread; the forwarder threads are not real-time and
+//! may allocate).
 
 mod common;
 #[path = "common/counting_alloc.rs"]
@@ -9,7 +12,9 @@ mod counting_alloc;
 
 use counting_alloc::allocations_in;
 use torqueloop::config::{ClockMode, Experiment, Overrides};
+use torqueloop::ipc::telemetry::{TelemetryOptions, TelemetryPipe, TelemetrySubscriber};
 use torqueloop::ipc::{Endpoint, WaitOutcome};
+use torqueloop::process::loops::{ControllerInstruments, PlantInstruments, PlantTick};
 use torqueloop::process::{ControllerCore, PlantCore};
 use torqueloop::rt::{WaitStrategy, now_ns};
 
@@ -36,21 +41,41 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
     let (state_sub, cmd_pub) = ctrl_ep.controller_ports().expect("controller ports");
     let mut plant = PlantCore::new(&exp, 0.0);
     let mut ctrl = ControllerCore::new(exp.build_controller().expect("controller"));
+    // A subscriber on the log services, as the recorder has.
+    let recorder = TelemetrySubscriber::create(&exp.name, "recorder").expect("recorder");
+    let topts = TelemetryOptions::new(&exp.name);
+    let mut plant_ins = PlantInstruments::new(Some(TelemetryPipe::spawn(&topts).expect("pipe")));
+    let mut ctrl_ins =
+        ControllerInstruments::new(Some(TelemetryPipe::spawn(&topts).expect("pipe")));
     let mut clock = torqueloop::rt::PeriodicClock::new(20_000);
+    let mut prev_pub = 0;
     let mut tick = |plant: &mut PlantCore, ctrl: &mut ControllerCore| {
-        clock.wait_next();
-        state_pub.publish_now(plant.state()).expect("publish state");
+        let w = clock.wait_next();
+        let mut st = *plant.state();
+        st.t_pub_ns = state_pub.publish_now(&st).expect("publish state");
         let WaitOutcome::Received(s) = state_sub.wait_timeout(strategy, 1_000_000_000) else {
             panic!("no state")
         };
         let cmd = ctrl.answer(&s, now_ns());
-        cmd_pub.publish_now(cmd).expect("publish command");
+        cmd.t_sent_ns = cmd_pub.publish_now(cmd).expect("publish command");
+        let sent = *cmd;
+        ctrl_ins.tick(&s, &sent, now_ns(), ctrl.output().manipulability);
         let WaitOutcome::Received(c) =
             cmd_sub.wait_for_answer_timeout(s.seq, strategy, 1_000_000_000)
         else {
             panic!("no command")
         };
         plant.tick(Some(&c), 0);
+        plant_ins.tick(PlantTick {
+            state: &st,
+            scheduled_ns: w.scheduled_ns,
+            woke_ns: w.woke_ns,
+            done_ns: now_ns(),
+            applied: Some(&c),
+            answered_pub_ns: prev_pub,
+            realtime: true,
+        });
+        prev_pub = st.t_pub_ns;
     };
     for _ in 0..20 {
         tick(&mut plant, &mut ctrl);
@@ -61,6 +86,16 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
         }
     });
     assert_eq!(plant.summary().missed_commands, 0);
+    // The records really went through: the recorder's subscriber has them.
+    drop(tick);
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    let mut batches = 0;
+    recorder.drain(|_| batches += 1).expect("drain");
+    eprintln!("before drop: {batches}");
+    drop(plant_ins);
+    drop(ctrl_ins);
+    recorder.drain(|_| batches += 1).expect("drain");
+    assert!(batches > 0, "telemetry reached the subscriber");
     n
 }
 

@@ -44,10 +44,10 @@ fn realtime_run_of_two_processes() {
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 300, "{out}");
     assert!(
-        out.contains("run: plant exit code 0, controller exit code 0"),
+        out.contains("run: recorder exit code 0, plant exit code 0, controller exit code 0"),
         "{out}"
     );
-    assert!(out.contains("wake-up lateness"), "{out}");
+    assert!(out.contains("wakeup_lateness"), "{out}");
 }
 
 #[test]

@@ -44,6 +44,9 @@ pub enum Command {
     Plant(run::LoopArgs),
     /// The controller process of an experiment (started by `run`).
     Controller(run::LoopArgs),
+    /// The recorder process of an experiment (started by `run`): writes
+    /// every tick to one MCAP file.
+    Record(run::RecordArgs),
 }
 
 impl Command {
@@ -55,6 +58,7 @@ impl Command {
             Command::Run(args) => run::run(args),
             Command::Plant(args) => run::run_plant(args),
             Command::Controller(args) => run::run_controller(args),
+            Command::Record(args) => run::run_record(args),
         }
     }
 }

@@ -10,7 +10,9 @@ use clap::Args;
 
 use super::{BadInput, LoopFailure, bad_input};
 use crate::config::{ClockMode, Experiment, Overrides};
-use crate::process::loops::{self, ControllerOutcome, PlantOutcome};
+use crate::ipc::telemetry::ForwarderStats;
+use crate::process::loops::{self, ControllerOutcome, LoopOptions, PlantOutcome};
+use crate::process::recorder;
 
 /// The experiment `run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = concat!(
@@ -77,6 +79,9 @@ pub struct RunArgs {
     pub experiment: Option<PathBuf>,
     #[command(flatten)]
     pub overrides: OverrideArgs,
+    /// Do not start the recorder (no MCAP log, no .hgrm files).
+    #[arg(long)]
+    pub no_record: bool,
 }
 
 /// `torqueloop plant --config EXP.toml` / `torqueloop controller --config EXP.toml`.
@@ -90,6 +95,10 @@ pub struct LoopArgs {
     /// Also write the end-of-run summary as JSON to this file.
     #[arg(long)]
     pub summary_json: Option<PathBuf>,
+    /// Wait (up to 10 s) for `torqueloop record` to subscribe before the
+    /// first tick (what `run` passes when it starts the recorder).
+    #[arg(long)]
+    pub wait_recorder: bool,
 }
 
 fn load(path: &Path, o: &OverrideArgs) -> anyhow::Result<Experiment> {
@@ -105,14 +114,30 @@ fn print_rt(who: &str, rt: &Option<crate::rt::RtReport>) {
     }
 }
 
-fn us(ns: u64) -> f64 {
-    ns as f64 / 1e3
+fn print_histograms(who: &str, h: &[(&'static str, crate::rt::LatencyStats)]) {
+    if !h.is_empty() {
+        print!(
+            "{}",
+            crate::rt::hist::format_table(&format!("{who} latency"), h.iter().copied())
+        );
+    }
 }
+
+fn loop_options(args: &LoopArgs) -> LoopOptions {
+    LoopOptions {
+        wait_for_recorder: args
+            .wait_recorder
+            .then_some(Duration::from_secs(RECORDER_WAIT_S)),
+    }
+}
+
+/// How long `--wait-recorder` waits for the recorder [s].
+pub const RECORDER_WAIT_S: u64 = 10;
 
 /// `torqueloop plant`.
 pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: PlantOutcome = loops::run_plant(&exp)
+    let out: PlantOutcome = loops::run_plant(&exp, &loop_options(args))
         .map_err(|e| anyhow::Error::new(LoopFailure(format!("plant: {e}"))))?;
     print_rt("plant", &out.rt);
     let s = &out.summary;
@@ -144,15 +169,14 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     if let (Some(r), Some(m)) = (s.orientation_rms_error_rad, s.orientation_max_error_rad) {
         println!("tracking: orientation RMS {:.3e} rad, max {:.3e} rad", r, m);
     }
-    if let Some([p50, p99, max]) = out.lateness_ns {
+    print_histograms("plant", &out.histograms);
+    if exp.clock == ClockMode::Realtime {
         println!(
-            "timing: plant wake-up lateness p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} overruns",
-            us(p50),
-            us(p99),
-            us(max),
-            out.overruns
+            "timing: {} missed deadlines (commands), {} clock overruns",
+            s.missed_commands, out.overruns
         );
     }
+    print_telemetry("plant", &out.telemetry);
     if let Some(path) = &args.summary_json {
         let text = serde_json::to_string_pretty(s)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
@@ -160,42 +184,108 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn print_telemetry(who: &str, t: &ForwarderStats) {
+    let lost = t.ring_dropped + t.records_undelivered;
+    println!(
+        "telemetry: {who} sent {} records in {} batches{}",
+        t.records_sent,
+        t.batches_sent,
+        if lost > 0 {
+            format!(
+                ", LOST {lost} ({} at the ring, {} not accepted by the recorder)",
+                t.ring_dropped, t.records_undelivered
+            )
+        } else {
+            String::new()
+        }
+    );
+}
+
 /// `torqueloop controller`.
 pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: ControllerOutcome = loops::run_controller(&exp)
+    let out: ControllerOutcome = loops::run_controller(&exp, &loop_options(args))
         .map_err(|e| anyhow::Error::new(LoopFailure(format!("controller: {e}"))))?;
     print_rt("controller", &out.rt);
-    let [r50, r99, rmax] = out.receive_latency_ns;
-    let [c50, c99, cmax] = out.compute_ns;
     println!(
         "controller: {} {} commands{}",
         out.ticks,
         exp.controller.law(),
         if out.interrupted { ", interrupted" } else { "" }
     );
-    println!(
-        "timing: state publish → controller receive p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-        us(r50),
-        us(r99),
-        us(rmax)
-    );
-    println!(
-        "timing: controller compute + publish p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-        us(c50),
-        us(c99),
-        us(cmax)
-    );
+    print_histograms("controller", &out.histograms);
+    print_telemetry("controller", &out.telemetry);
     Ok(())
 }
 
-fn spawn(role: &str, exp_path: &Path, args: &OverrideArgs) -> anyhow::Result<Child> {
+/// `torqueloop record --config EXP.toml [--out FILE.mcap]`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Experiment file.
+    #[arg(long)]
+    pub config: PathBuf,
+    #[command(flatten)]
+    pub overrides: OverrideArgs,
+}
+
+/// The log file of an experiment: `--out`, else the file's `out`, else
+/// `runs/<experiment>.mcap` in the working directory.
+pub fn log_path(exp: &Experiment) -> PathBuf {
+    exp.out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}.mcap", exp.name)))
+}
+
+/// `torqueloop record`.
+pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
+    let exp = load(&args.config, &args.overrides)?;
+    let out = log_path(&exp);
+    let stats = recorder::run_recorder(&exp, &out, || {})
+        .map_err(|e| anyhow::Error::new(LoopFailure(format!("recorder: {e}"))))?;
+    println!(
+        "record: {} messages to {} ({} plant + {} controller records, {} dropped, {} reports){}{}",
+        stats.messages,
+        out.display(),
+        stats.plant.records,
+        stats.controller.records,
+        stats.dropped(),
+        stats.reports,
+        if stats.interrupted {
+            ", interrupted"
+        } else {
+            ""
+        },
+        if stats.plant_lost { ", plant lost" } else { "" },
+    );
+    println!(
+        "record: CPU {:.3} s over {:.3} s wall ({:.1} %), {} .hgrm files",
+        stats.cpu_s,
+        stats.wall_s,
+        100.0 * stats.cpu_s / stats.wall_s.max(1e-9),
+        stats.hgrm_files.len()
+    );
+    if stats.dropped() > 0 {
+        eprintln!(
+            "record: warning: {} records were lost on the way (gaps in their sequence numbers); see the log's /events",
+            stats.dropped()
+        );
+    }
+    Ok(())
+}
+
+fn spawn(
+    role: &str,
+    exp_path: &Path,
+    args: &OverrideArgs,
+    extra: &[&str],
+) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("locating the torqueloop executable")?;
     Proc::new(exe)
         .arg(role)
         .arg("--config")
         .arg(exp_path)
         .args(args.to_args())
+        .args(extra)
         .spawn()
         .with_context(|| format!("starting the {role} process"))
 }
@@ -209,8 +299,9 @@ fn describe(s: &ExitStatus) -> String {
     }
 }
 
-/// `torqueloop run`: validates the experiment, starts the plant and the
-/// controller as children (each pins itself to its configured core),
+/// `torqueloop run`: validates the experiment, starts the recorder, the
+/// plant and the controller as children (the loops pin themselves to their
+/// configured cores; the recorder stays unpinned at normal priority),
 /// forwards SIGINT/SIGTERM to them, waits and reports their exit status.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let path = args
@@ -221,37 +312,55 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         return bad_input(format!("{}: no such experiment file", path.display()));
     }
     let exp = load(&path, &args.overrides)?;
+    let log = (!args.no_record).then(|| log_path(&exp));
     println!(
-        "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}",
+        "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}, log {}",
         exp.name,
         exp.controller.law(),
         exp.rate_hz,
         exp.duration,
         exp.clock,
-        exp.robot_path.display()
+        exp.robot_path.display(),
+        log.as_ref()
+            .map_or("off".into(), |p| p.display().to_string()),
     );
     crate::ipc::install_termination_handler().context("installing the signal handler")?;
-    let mut plant = spawn("plant", &path, &args.overrides)?;
-    let mut controller = match spawn("controller", &path, &args.overrides) {
-        Ok(c) => c,
-        Err(e) => {
-            let _ = plant.kill();
-            return Err(e);
+    let mut children: Vec<(&str, Child)> = Vec::new();
+    let kill_all = |children: &mut Vec<(&str, Child)>| {
+        for (_, c) in children.iter_mut() {
+            let _ = c.kill();
         }
     };
-    let mut statuses: [Option<ExitStatus>; 2] = [None, None];
+    let mut loop_extra: Vec<&str> = Vec::new();
+    if let Some(out) = &log {
+        let mut over = args.overrides.clone();
+        over.out = Some(out.clone());
+        children.push(("recorder", spawn("record", &path, &over, &[])?));
+        loop_extra.push("--wait-recorder");
+    }
+    for role in ["plant", "controller"] {
+        match spawn(role, &path, &args.overrides, &loop_extra) {
+            Ok(c) => children.push((role, c)),
+            Err(e) => {
+                kill_all(&mut children);
+                return Err(e);
+            }
+        }
+    }
+    let mut statuses: Vec<Option<ExitStatus>> = vec![None; children.len()];
     let mut forwarded = false;
     while statuses.iter().any(Option::is_none) {
-        for (slot, child) in statuses.iter_mut().zip([&mut plant, &mut controller]) {
+        for (slot, (_, child)) in statuses.iter_mut().zip(children.iter_mut()) {
             if slot.is_none() {
                 *slot = child.try_wait().context("waiting for a child")?;
             }
         }
-        // A signal to `run`, or one child failing, stops the other child.
+        // A signal to `run`, or one child failing, stops the others (the
+        // recorder finalizes its file on SIGTERM).
         let failed = statuses.iter().flatten().any(|s| !s.success());
         if (crate::ipc::termination_requested() || failed) && !forwarded {
             forwarded = true;
-            for (slot, child) in statuses.iter().zip([&plant, &controller]) {
+            for (slot, (_, child)) in statuses.iter().zip(children.iter()) {
                 if slot.is_none() {
                     // SAFETY: plain kill(2) on our own child's pid.
                     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
@@ -260,9 +369,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let [p, c] = statuses.map(|s| s.expect("both children exited"));
-    println!("run: plant {}, controller {}", describe(&p), describe(&c));
-    if p.success() && c.success() {
+    let report: Vec<String> = children
+        .iter()
+        .zip(&statuses)
+        .map(|((role, _), s)| format!("{role} {}", s.as_ref().map_or("?".into(), describe)))
+        .collect();
+    println!("run: {}", report.join(", "));
+    if statuses.iter().flatten().all(|s| s.success()) {
         Ok(())
     } else {
         Err(anyhow::Error::new(LoopFailure(

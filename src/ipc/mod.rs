@@ -37,6 +37,7 @@
 
 pub mod messages;
 pub mod services;
+pub mod telemetry;
 pub mod termination;
 pub mod waiting;
 
@@ -52,5 +53,9 @@ pub use services::{
 };
 pub use termination::{
     StopToken, install_termination_handler, request_termination, termination_requested,
+};
+pub use telemetry::{
+    ControllerRecord, Overflow, PlantRecord, ReportMsg, Source, TelemetryOptions, TelemetryPipe,
+    TelemetrySubscriber,
 };
 pub use waiting::WaitOutcome;

@@ -1,6 +1,6 @@
 //! iceoryx2 services of one experiment and the typed ports on them.
 //!
-//! Per experiment `<exp>` there are four services:
+//! Per experiment `<exp>` there are eight services:
 //!
 //! | service                          | pattern    | content                      |
 //! |----------------------------------|------------|------------------------------|
@@ -8,6 +8,13 @@
 //! | `torqueloop/<exp>/command`       | blackboard | newest [`CommandMsg`]        |
 //! | `torqueloop/<exp>/state_event`   | event      | "new state" wake-ups         |
 //! | `torqueloop/<exp>/command_event` | event      | "new command" wake-ups       |
+//! | `torqueloop/<exp>/log/plant`     | pub-sub    | every plant tick (recorder)  |
+//! | `torqueloop/<exp>/log/controller`| pub-sub    | every command (recorder)     |
+//! | `torqueloop/<exp>/log/report`    | pub-sub    | end-of-run reports           |
+//! | `torqueloop/<exp>/log/ack`       | blackboard | what the recorder has taken  |
+//!
+//! The four `log/` services are opened by [`super::telemetry`], not by the
+//! [`Endpoint`]: the loops reach them through a forwarder thread.
 //!
 //! # Why a blackboard and not publish-subscribe
 //!
@@ -92,8 +99,8 @@ pub const EVENT_PEER_DEAD: usize = 3;
 const EVENT_ID_MAX: usize = 7;
 
 /// Blackboard key of the single entry of each data service.
-type Key = u32;
-const ENTRY: Key = 0;
+pub(super) type Key = u32;
+pub(super) const ENTRY: Key = 0;
 
 /// Identifies one published value: the writer's `epoch` (its creation time,
 /// `CLOCK_MONOTONIC` ns, so a restarted writer never repeats an old pair)
@@ -198,6 +205,14 @@ pub struct ServiceNames {
     pub state_event: String,
     /// `torqueloop/<exp>/command_event`
     pub command_event: String,
+    /// `torqueloop/<exp>/log/plant` (publish-subscribe, every plant tick)
+    pub log_plant: String,
+    /// `torqueloop/<exp>/log/controller` (publish-subscribe, every command)
+    pub log_controller: String,
+    /// `torqueloop/<exp>/log/report` (publish-subscribe, end-of-run reports)
+    pub log_report: String,
+    /// `torqueloop/<exp>/log/ack` (blackboard, what the recorder has taken)
+    pub log_ack: String,
 }
 
 impl ServiceNames {
@@ -211,6 +226,10 @@ impl ServiceNames {
             command: format!("{base}/command"),
             state_event: format!("{base}/state_event"),
             command_event: format!("{base}/command_event"),
+            log_plant: format!("{base}/log/plant"),
+            log_controller: format!("{base}/log/controller"),
+            log_report: format!("{base}/log/report"),
+            log_ack: format!("{base}/log/ack"),
         })
     }
 }
@@ -238,7 +257,7 @@ fn service_name(n: &str) -> Result<ServiceName, IpcError> {
 
 /// Open the blackboard `name`, or create it with `initial` if it does not
 /// exist yet. Both peers call this; whoever comes first creates.
-fn open_or_create_blackboard<V: ZeroCopySend + Copy + core::fmt::Debug + 'static>(
+pub(super) fn open_or_create_blackboard<V: ZeroCopySend + Copy + core::fmt::Debug + 'static>(
     node: &Node<Svc>,
     name: &str,
     initial: V,

@@ -199,6 +199,18 @@ impl Model {
         self.bodies.iter().map(|b| b.mass).sum()
     }
 
+    /// A 64-bit fingerprint of the model as loaded: FNV-1a over the full
+    /// `Debug` text of every field (names, tree, limits, friction, inertias,
+    /// placements, gravity, frames; floats at round-trip precision). Two
+    /// processes built from the same source that loaded the same
+    /// description agree on it; any parameter change alters it.
+    pub fn fingerprint(&self) -> u64 {
+        let text = format!("{self:?}");
+        text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+    }
+
     /// True if joint `ancestor` is `joint` or lies on its path to the base.
     pub fn is_ancestor(&self, ancestor: usize, joint: usize) -> bool {
         let mut j = Some(joint);

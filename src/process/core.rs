@@ -119,6 +119,7 @@ pub struct PlantCore {
     saturated: u64,
     non_finite: u64,
     guard: u64,
+    last_missed: bool,
     name: String,
     controller: String,
 }
@@ -142,6 +143,7 @@ impl PlantCore {
             saturated: 0,
             non_finite: 0,
             guard: 0,
+            last_missed: false,
             name: exp.name.clone(),
             controller: exp.controller.law().to_string(),
         };
@@ -175,6 +177,7 @@ impl PlantCore {
     /// `t_pub_ns` stamped.
     pub fn tick(&mut self, cmd: Option<&CommandMsg>, t_pub_ns: u64) -> &StateMsg {
         let n = self.plant.q.len();
+        self.last_missed = false;
         match cmd {
             Some(c) if c.answers_seq == self.state.seq && c.dof as usize == n => {
                 self.tau.as_mut_slice().copy_from_slice(&c.tau[..n]);
@@ -183,7 +186,10 @@ impl PlantCore {
                 }
                 self.record_tracking(c);
             }
-            _ => self.missed += 1,
+            _ => {
+                self.missed += 1;
+                self.last_missed = true;
+            }
         }
         let report = self.plant.step(self.tau.as_slice(), self.period);
         self.saturated += report.saturated as u64;
@@ -197,6 +203,12 @@ impl PlantCore {
         };
         self.state.t_pub_ns = t_pub_ns;
         &self.state
+    }
+
+    /// The last [`tick`](Self::tick) had no command answering its state
+    /// (the previous torque was held).
+    pub fn last_missed(&self) -> bool {
+        self.last_missed
     }
 
     /// Marks the current state as the last of the run.

@@ -12,8 +12,13 @@ use thiserror::Error;
 
 use super::core::{ControllerCore, PlantCore, Summary};
 use crate::config::{BuildError, ClockMode, Experiment, WaitKind};
-use crate::ipc::{Endpoint, IpcError, WaitOutcome};
-use crate::rt::{self, RtError, RtReport, RtSettings, SchedPolicy, WaitStrategy, now_ns};
+use crate::ipc::telemetry::{
+    ControllerRecord, DEFAULT_RING_CAPACITY, ForwarderStats, NO_COMMAND, Overflow, PlantRecord,
+    ReportMsg, TelemetryOptions, TelemetryPipe, report_kind,
+};
+use crate::ipc::{CommandMsg, Endpoint, IpcError, StateMsg, WaitOutcome};
+use crate::rt::hist::{self, LatencyHistogram, LatencyStats};
+use crate::rt::{self, RtError, RtReport, RtSettings, WaitStrategy, now_ns};
 
 /// How long either side waits for its peer to appear.
 pub const STARTUP_TIMEOUT_NS: u64 = 10_000_000_000;
@@ -50,9 +55,11 @@ pub struct PlantOutcome {
     /// The run was cut short by SIGINT/SIGTERM.
     pub interrupted: bool,
     pub rt: Option<RtReport>,
-    /// Realtime mode: wake-up lateness percentiles [ns] (p50, p99, max).
-    pub lateness_ns: Option<[u64; 3]>,
+    /// The loop's histograms (name, statistics), in table order.
+    pub histograms: Vec<(&'static str, LatencyStats)>,
+    /// Realtime: ticks whose wake-up came after the next deadline.
     pub overruns: u64,
+    pub telemetry: ForwarderStats,
 }
 
 #[derive(Debug)]
@@ -60,22 +67,237 @@ pub struct ControllerOutcome {
     pub ticks: u64,
     pub interrupted: bool,
     pub rt: Option<RtReport>,
-    /// State publish → receive latency percentiles [ns] (p50, p99, max).
-    pub receive_latency_ns: [u64; 3],
-    /// Compute time per tick percentiles [ns] (p50, p99, max).
-    pub compute_ns: [u64; 3],
+    pub histograms: Vec<(&'static str, LatencyStats)>,
+    pub telemetry: ForwarderStats,
+}
+
+/// Options of the loop processes beyond the experiment.
+#[derive(Debug, Clone, Default)]
+pub struct LoopOptions {
+    /// Wait (this long at most) for the recorder to subscribe before the
+    /// first tick, so the log misses nothing.
+    pub wait_for_recorder: Option<Duration>,
+}
+
+/// The plant's per-tick measurements: preallocated histograms and the
+/// telemetry pipe. [`PlantInstruments::tick`] is what the loop calls once
+/// per tick; it allocates nothing.
+pub struct PlantInstruments {
+    pub wakeup_lateness: LatencyHistogram,
+    pub period: LatencyHistogram,
+    pub compute: LatencyHistogram,
+    pub round_trip: LatencyHistogram,
+    prev_woke: Option<u64>,
+    pipe: Option<TelemetryPipe<PlantRecord>>,
+}
+
+/// One plant tick as measured.
+#[derive(Debug, Clone, Copy)]
+pub struct PlantTick<'a> {
+    /// The state published at the end of the tick, with its `t_pub_ns`.
+    pub state: &'a StateMsg,
+    pub scheduled_ns: u64,
+    pub woke_ns: u64,
+    pub done_ns: u64,
+    /// The command applied in this tick, if one answered the state.
+    pub applied: Option<&'a CommandMsg>,
+    /// Publish time of the state that command answered.
+    pub answered_pub_ns: u64,
+    /// Realtime (wake-up lateness and period are meaningful).
+    pub realtime: bool,
+}
+
+impl PlantInstruments {
+    pub fn new(pipe: Option<TelemetryPipe<PlantRecord>>) -> Self {
+        Self {
+            wakeup_lateness: LatencyHistogram::new("wakeup_lateness"),
+            period: LatencyHistogram::new("period"),
+            compute: LatencyHistogram::new("plant_compute"),
+            round_trip: LatencyHistogram::new("round_trip"),
+            prev_woke: None,
+            pipe,
+        }
+    }
+
+    /// Hand state 0 (published before the first tick) to the recorder.
+    pub fn initial(&mut self, state: &StateMsg) {
+        if let Some(p) = &mut self.pipe {
+            p.push(PlantRecord {
+                state: *state,
+                ..PlantRecord::zeroed()
+            });
+        }
+    }
+
+    /// Record one tick. Real-time safe.
+    #[inline]
+    pub fn tick(&mut self, t: PlantTick<'_>) {
+        if t.realtime {
+            self.wakeup_lateness
+                .record(t.woke_ns.saturating_sub(t.scheduled_ns));
+            if let Some(prev) = self.prev_woke {
+                self.period.record(t.woke_ns.saturating_sub(prev));
+            }
+        }
+        self.prev_woke = Some(t.woke_ns);
+        self.compute.record(t.done_ns.saturating_sub(t.woke_ns));
+        let round_trip = t
+            .applied
+            .map(|c| c.t_sent_ns.saturating_sub(t.answered_pub_ns));
+        if let Some(rt) = round_trip {
+            self.round_trip.record(rt);
+        }
+        if let Some(p) = &mut self.pipe {
+            p.push(PlantRecord {
+                state: *t.state,
+                t_scheduled_ns: t.scheduled_ns,
+                t_woke_ns: t.woke_ns,
+                t_done_ns: t.done_ns,
+                round_trip_ns: round_trip.unwrap_or(NO_COMMAND),
+                answered_seq: t.applied.map_or(NO_COMMAND, |c| c.answers_seq),
+                missed: t.applied.is_none() as u32,
+                events: 0,
+            });
+        }
+    }
+
+    /// The histograms in table order (realtime-only ones skipped when
+    /// empty).
+    pub fn histograms(&self) -> [&LatencyHistogram; 4] {
+        [
+            &self.wakeup_lateness,
+            &self.period,
+            &self.compute,
+            &self.round_trip,
+        ]
+    }
+
+    /// Records dropped at the telemetry ring so far.
+    pub fn dropped(&self) -> u64 {
+        self.pipe.as_ref().map_or(0, |p| p.dropped())
+    }
+}
+
+/// The controller's per-tick measurements.
+pub struct ControllerInstruments {
+    pub receive_latency: LatencyHistogram,
+    pub compute: LatencyHistogram,
+    pub period: LatencyHistogram,
+    prev_rx: Option<u64>,
+    log_seq: u64,
+    pipe: Option<TelemetryPipe<ControllerRecord>>,
+}
+
+impl ControllerInstruments {
+    pub fn new(pipe: Option<TelemetryPipe<ControllerRecord>>) -> Self {
+        Self {
+            receive_latency: LatencyHistogram::new("receive_latency"),
+            compute: LatencyHistogram::new("controller_compute"),
+            period: LatencyHistogram::new("controller_period"),
+            prev_rx: None,
+            log_seq: 0,
+            pipe,
+        }
+    }
+
+    /// Record one answer: `state` as received, `cmd` as published (with
+    /// `t_sent_ns`), `done_ns` after publishing. Real-time safe.
+    #[inline]
+    pub fn tick(&mut self, state: &StateMsg, cmd: &CommandMsg, done_ns: u64, manipulability: f64) {
+        let rx = cmd.t_state_received_ns;
+        self.receive_latency
+            .record(rx.saturating_sub(state.t_pub_ns));
+        self.compute.record(cmd.t_sent_ns.saturating_sub(rx));
+        if let Some(prev) = self.prev_rx {
+            self.period.record(rx.saturating_sub(prev));
+        }
+        self.prev_rx = Some(rx);
+        if let Some(p) = &mut self.pipe {
+            p.push(ControllerRecord {
+                log_seq: self.log_seq,
+                cmd: *cmd,
+                t_state_pub_ns: state.t_pub_ns,
+                t_done_ns: done_ns,
+                manipulability,
+                state_flags: state.flags,
+                reserved: 0,
+            });
+        }
+        self.log_seq += 1;
+    }
+
+    pub fn histograms(&self) -> [&LatencyHistogram; 3] {
+        [&self.receive_latency, &self.compute, &self.period]
+    }
+}
+
+fn stats_of<'a>(
+    hs: impl IntoIterator<Item = &'a LatencyHistogram>,
+) -> Vec<(&'static str, LatencyStats)> {
+    hs.into_iter()
+        .filter(|h| !h.is_empty())
+        .map(|h| (h.name(), h.stats()))
+        .collect()
+}
+
+/// After the loop: send the RT settings, histograms and summary to the
+/// recorder, then flush and stop the forwarder.
+fn finish_pipe<'a, R: crate::ipc::telemetry::LogRecord>(
+    pipe: Option<TelemetryPipe<R>>,
+    rt: &Option<RtReport>,
+    hists: impl IntoIterator<Item = &'a LatencyHistogram>,
+    summary: serde_json::Value,
+) -> ForwarderStats {
+    let Some(pipe) = pipe else {
+        return ForwarderStats::default();
+    };
+    let src = R::SOURCE;
+    let send = |kind, name: &str, data: &[u8]| match ReportMsg::new(src, kind, name, data) {
+        Ok(m) => pipe.report(m),
+        Err(e) => eprintln!("{}: warning: {e}", src.name()),
+    };
+    if let Some(r) = rt {
+        let v = serde_json::to_vec(r).unwrap_or_default();
+        send(report_kind::RT_SETTINGS, "realtime", &v);
+    }
+    for h in hists {
+        if !h.is_empty() {
+            send(
+                report_kind::HISTOGRAM,
+                h.name(),
+                &hist::encode_v2(h.histogram()),
+            );
+        }
+    }
+    send(
+        report_kind::SUMMARY,
+        "summary",
+        &serde_json::to_vec(&summary).unwrap_or_default(),
+    );
+    pipe.finish()
+}
+
+fn telemetry<R: crate::ipc::telemetry::LogRecord>(
+    exp: &Experiment,
+    opts: &LoopOptions,
+) -> Result<TelemetryPipe<R>, ProcessError> {
+    let mut t = TelemetryOptions::new(&exp.name);
+    t.wait_for_subscriber = opts.wait_for_recorder;
+    // Lockstep has no deadline: wait for the recorder rather than drop.
+    t.overflow = match exp.clock {
+        ClockMode::Lockstep => Overflow::Block {
+            max_wait_ns: 2_000_000_000,
+        },
+        ClockMode::Realtime => Overflow::Drop,
+    };
+    // At least 1.5 s of records, whatever the rate.
+    t.ring_capacity = ((exp.rate_hz * 1.5) as usize).max(DEFAULT_RING_CAPACITY);
+    Ok(TelemetryPipe::spawn(&t)?)
 }
 
 fn rt_settings(exp: &Experiment, core: Option<usize>, priority: i32) -> RtSettings {
     let r = &exp.realtime;
-    RtSettings {
-        policy: SchedPolicy::Fifo,
-        priority: priority.clamp(1, 99) as u8,
-        cpu: core,
-        lock_memory: r.lock_memory,
-        timer_slack_ns: Some(1),
-        dma_latency_zero: r.dma_latency,
-    }
+    RtSettings::control_loop(core, priority, r.lock_memory, r.dma_latency)
 }
 
 /// The wait strategy of the controller in this experiment.
@@ -89,18 +311,8 @@ pub fn controller_wait(exp: &Experiment) -> WaitStrategy {
     }
 }
 
-/// Preallocated latency histogram, 1 ns … 10 s at 3 significant digits
-/// (recording never allocates).
-fn histogram() -> hdrhistogram::Histogram<u64> {
-    hdrhistogram::Histogram::new_with_bounds(1, 10_000_000_000, 3).expect("valid histogram bounds")
-}
-
-fn percentiles(h: &hdrhistogram::Histogram<u64>) -> [u64; 3] {
-    [h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.max()]
-}
-
 /// Runs the plant side of `exp` until its last tick (or SIGINT/SIGTERM).
-pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
+pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, ProcessError> {
     let realtime = exp.clock == ClockMode::Realtime;
     let ep = Endpoint::builder(&exp.name)
         .node_name("plant")
@@ -108,6 +320,10 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
         .create()?;
     let (states, commands) = ep.plant_ports()?;
     let mut core = PlantCore::new(exp, 0.0);
+    // The forwarder thread must exist before the RT settings, so it
+    // inherits neither SCHED_FIFO nor the pinning.
+    let pipe = telemetry::<PlantRecord>(exp, opts)?;
+    let mut ins = PlantInstruments::new(Some(pipe));
     let rt = if realtime {
         Some(rt::apply(&rt_settings(
             exp,
@@ -117,21 +333,41 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
     } else {
         None
     };
+    let finish = |core: &PlantCore,
+                  mut ins: PlantInstruments,
+                  rt: Option<RtReport>,
+                  interrupted,
+                  overruns| {
+        let summary = core.summary();
+        let histograms = stats_of(ins.histograms());
+        let json = serde_json::json!({
+            "ticks": summary.ticks,
+            "missed_commands": summary.missed_commands,
+            "saturated_ticks": summary.saturated_ticks,
+            "non_finite_commands": summary.non_finite_commands,
+            "overruns": overruns,
+            "interrupted": interrupted,
+            "telemetry_ring_dropped": ins.dropped(),
+        });
+        let pipe = ins.pipe.take();
+        let telemetry = finish_pipe(pipe, &rt, ins.histograms(), json);
+        PlantOutcome {
+            summary,
+            interrupted,
+            rt,
+            histograms,
+            overruns,
+            telemetry,
+        }
+    };
     // Handshake: offer state 0 until a controller answers it.
     let start = now_ns();
+    let mut t_pub0;
     let first = loop {
-        states.publish_now(core.state())?;
+        t_pub0 = states.publish_now(core.state())?;
         match commands.wait_for_answer_timeout(0, WaitStrategy::Event, 20_000_000) {
             WaitOutcome::Received(c) => break c,
-            WaitOutcome::Terminated => {
-                return Ok(PlantOutcome {
-                    summary: core.summary(),
-                    interrupted: true,
-                    rt,
-                    lateness_ns: None,
-                    overruns: 0,
-                });
-            }
+            WaitOutcome::Terminated => return Ok(finish(&core, ins, rt, true, 0)),
             WaitOutcome::Timeout if now_ns() - start > STARTUP_TIMEOUT_NS => {
                 return Err(ProcessError::NoController {
                     experiment: exp.name.clone(),
@@ -140,7 +376,10 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
             WaitOutcome::Timeout => {}
         }
     };
-    let mut lateness = histogram();
+    let mut s0 = *core.state();
+    s0.t_pub_ns = t_pub0;
+    ins.initial(&s0);
+    let mut prev_pub = t_pub0;
     let mut interrupted = false;
     let mut overruns = 0;
     let mut pending = Some(first);
@@ -148,22 +387,36 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
         let mut clock = rt::PeriodicClock::new(exp.period_ns);
         for k in 0..exp.ticks {
             let w = clock.wait_next();
-            let _ = lateness.record(w.lateness_ns.max(1));
             let seq = core.state().seq;
             let cmd = pending.take().or_else(|| commands.try_receive_answer(seq));
             core.tick(cmd.as_ref(), 0);
-            if k + 1 == exp.ticks || crate::ipc::termination_requested() {
+            let last = k + 1 == exp.ticks || crate::ipc::termination_requested();
+            if last {
                 interrupted = k + 1 != exp.ticks;
                 core.mark_final();
-                states.publish_now(core.state())?;
+            }
+            let mut s = *core.state();
+            s.t_pub_ns = states.publish_now(&s)?;
+            let applied = cmd.as_ref().filter(|_| !core.last_missed());
+            ins.tick(PlantTick {
+                state: &s,
+                scheduled_ns: w.scheduled_ns,
+                woke_ns: w.woke_ns,
+                done_ns: now_ns(),
+                applied,
+                answered_pub_ns: prev_pub,
+                realtime: true,
+            });
+            prev_pub = s.t_pub_ns;
+            if last {
                 break;
             }
-            states.publish_now(core.state())?;
         }
         overruns = clock.overruns();
     } else {
         for k in 0..exp.ticks {
             let seq = core.state().seq;
+            let waited = now_ns();
             let cmd = match pending.take() {
                 Some(c) => c,
                 None => match commands.wait_for_answer_timeout(
@@ -175,34 +428,45 @@ pub fn run_plant(exp: &Experiment) -> Result<PlantOutcome, ProcessError> {
                     WaitOutcome::Timeout => return Err(ProcessError::ControllerLost { tick: seq }),
                     WaitOutcome::Terminated => {
                         interrupted = true;
-                        core.mark_final();
-                        states.publish_now(core.state())?;
+                        // Re-publish state `seq` marked final so the
+                        // controller stops; the recorder already has it and
+                        // ignores the repeat (the log stays incomplete).
+                        states.publish_now(core.mark_final())?;
                         break;
                     }
                 },
             };
+            let woke = now_ns();
             core.tick(Some(&cmd), 0);
             if k + 1 == exp.ticks {
                 core.mark_final();
             }
-            states.publish_now(core.state())?;
+            let mut s = *core.state();
+            s.t_pub_ns = states.publish_now(&s)?;
+            ins.tick(PlantTick {
+                state: &s,
+                scheduled_ns: waited,
+                woke_ns: woke,
+                done_ns: now_ns(),
+                applied: Some(&cmd),
+                answered_pub_ns: prev_pub,
+                realtime: false,
+            });
+            prev_pub = s.t_pub_ns;
         }
     }
     // Give the controller a moment to read the final state before the
     // services go away with this process.
     std::thread::sleep(Duration::from_millis(20));
-    Ok(PlantOutcome {
-        summary: core.summary(),
-        interrupted,
-        rt,
-        lateness_ns: realtime.then(|| percentiles(&lateness)),
-        overruns,
-    })
+    Ok(finish(&core, ins, rt, interrupted, overruns))
 }
 
 /// Runs the controller side of `exp` until the plant's final state (or
 /// SIGINT/SIGTERM, or the plant falls silent).
-pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessError> {
+pub fn run_controller(
+    exp: &Experiment,
+    opts: &LoopOptions,
+) -> Result<ControllerOutcome, ProcessError> {
     let realtime = exp.clock == ClockMode::Realtime;
     let strategy = if realtime {
         controller_wait(exp)
@@ -215,6 +479,8 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
         .create()?;
     let (states, commands) = ep.controller_ports()?;
     let mut core = ControllerCore::new(exp.build_controller()?);
+    let pipe = telemetry::<ControllerRecord>(exp, opts)?;
+    let mut ins = ControllerInstruments::new(Some(pipe));
     let rt = if realtime {
         Some(rt::apply(&rt_settings(
             exp,
@@ -224,14 +490,13 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
     } else {
         None
     };
-    let mut recv_latency = histogram();
-    let mut compute = histogram();
     let silence = (exp.period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS);
     let mut last_seq = None::<u64>;
     let mut last_rx = now_ns();
     let mut expected = now_ns();
     let mut ticks = 0;
     let mut interrupted = false;
+    let mut failure = None;
     loop {
         let limit = if last_seq.is_some() {
             silence
@@ -241,16 +506,19 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
         match states.wait(strategy, expected, last_rx.saturating_add(limit)) {
             WaitOutcome::Received(s) => {
                 let t_rx = now_ns();
-                if last_seq.is_some_and(|l| s.seq <= l) && !s.is_final() {
+                if last_seq.is_some_and(|l| s.seq <= l) {
+                    // A repeat of an answered state (the handshake or the
+                    // final re-publish): answer nothing new.
+                    if s.is_final() {
+                        break;
+                    }
                     continue;
                 }
                 let cmd = core.answer(&s, t_rx);
-                commands.publish_now(cmd)?;
-                let t_done = now_ns();
-                if last_seq.is_some() {
-                    let _ = recv_latency.record(t_rx.saturating_sub(s.t_pub_ns).max(1));
-                    let _ = compute.record((t_done - t_rx).max(1));
-                }
+                cmd.t_sent_ns = commands.publish_now(cmd)?;
+                let cmd = *cmd;
+                let done = now_ns();
+                ins.tick(&s, &cmd, done, core.output().manipulability);
                 ticks += 1;
                 last_seq = Some(s.seq);
                 last_rx = t_rx;
@@ -260,7 +528,7 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
                 }
             }
             WaitOutcome::Timeout => {
-                return Err(match last_seq {
+                failure = Some(match last_seq {
                     None => ProcessError::NoPlant {
                         experiment: exp.name.clone(),
                     },
@@ -269,6 +537,7 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
                         silent_ms: (now_ns() - last_rx) / 1_000_000,
                     },
                 });
+                break;
             }
             WaitOutcome::Terminated => {
                 interrupted = true;
@@ -276,11 +545,22 @@ pub fn run_controller(exp: &Experiment) -> Result<ControllerOutcome, ProcessErro
             }
         }
     }
+    let histograms = stats_of(ins.histograms());
+    let pipe = ins.pipe.take();
+    let telemetry = finish_pipe(
+        pipe,
+        &rt,
+        ins.histograms(),
+        serde_json::json!({ "ticks": ticks, "interrupted": interrupted }),
+    );
+    if let Some(e) = failure {
+        return Err(e);
+    }
     Ok(ControllerOutcome {
         ticks,
         interrupted,
         rt,
-        receive_latency_ns: percentiles(&recv_latency),
-        compute_ns: percentiles(&compute),
+        histograms,
+        telemetry,
     })
 }

@@ -3,5 +3,6 @@
 
 pub mod core;
 pub mod loops;
+pub mod recorder;
 
 pub use core::{ControllerCore, PlantCore, Summary, TrackingStats, run_lockstep_in_process};

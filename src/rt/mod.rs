@@ -13,9 +13,11 @@
 //! nothing, takes no lock and makes no syscall besides the clock.
 
 pub mod clock;
+pub mod hist;
 pub mod sched;
 pub mod wait;
 
 pub use clock::{PeriodicClock, Wakeup, now_ns, sleep_until_ns};
+pub use hist::{LatencyHistogram, LatencyStats};
 pub use sched::{DmaLatencyGuard, RtError, RtReport, RtSettings, SchedPolicy, apply};
 pub use wait::WaitStrategy;

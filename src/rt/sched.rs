@@ -92,6 +92,27 @@ impl RtSettings {
             dma_latency_zero: false,
         }
     }
+
+    /// The settings of one control-loop thread, as the plant, the
+    /// controller and `torqueloop jitter` use them: SCHED_FIFO at
+    /// `priority` (clamped to 1..=99, so "the plant's priority − 1" is
+    /// always valid), pinned to `cpu`, 1 ns timer slack, and memory locking
+    /// and the DMA-latency request as configured.
+    pub fn control_loop(
+        cpu: Option<usize>,
+        priority: i32,
+        lock_memory: bool,
+        dma_latency_zero: bool,
+    ) -> Self {
+        Self {
+            policy: SchedPolicy::Fifo,
+            priority: priority.clamp(1, 99) as u8,
+            cpu,
+            lock_memory,
+            timer_slack_ns: Some(1),
+            dma_latency_zero,
+        }
+    }
 }
 
 /// Configuration errors: the settings cannot be right on this machine.

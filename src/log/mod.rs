@@ -1,0 +1,15 @@
+//! The run log: MCAP files with ROS 2 messages in CDR.
+//!
+//! * [`ros`]: the message types, their `ros2msg` schemas and the CDR
+//!   encoding; the topic names.
+//! * [`writer`]: [`writer::McapLog`], the recorder's MCAP writer (chunked,
+//!   zstd on the writer's own thread, indexed, chunks closed at least every
+//!   100 ms so a killed recorder loses at most that much).
+//! * [`reader`]: streaming reading of a log (finalized, unfinished or cut
+//!   mid-chunk) and allocation-free CDR views of its messages.
+//!
+//! Nothing here runs in a real-time loop: the loops hand POD records to
+//! [`crate::ipc::telemetry`], the recorder process turns them into messages.
+
+pub mod ros;
+pub mod writer;

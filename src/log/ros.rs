@@ -1,0 +1,488 @@
+//! The ROS 2 messages of a torqueloop log, their `ros2msg` schema texts and
+//! their CDR encoding (little-endian XCDR1 with the 4-byte encapsulation
+//! header, as ROS 2 / rosbag2 write it) through the `cdr` crate.
+//!
+//! Standard types (read by Foxglove, PlotJuggler, `ros2 bag`, Python's
+//! `mcap-ros2-support` without plugins): `sensor_msgs/msg/JointState`,
+//! `geometry_msgs/msg/PoseStamped`. Project types live in the package
+//! `torqueloop_msgs`; their definitions travel in the schema records, so
+//! the same readers decode them too.
+//!
+//! | topic                      | type                                 |
+//! |----------------------------|--------------------------------------|
+//! | `/joint_states`            | sensor_msgs/msg/JointState (q, q̇, applied τ) |
+//! | `/reference/joint_states`  | sensor_msgs/msg/JointState (q_d, q̇_d, commanded τ) |
+//! | `/ee_pose`                 | geometry_msgs/msg/PoseStamped (FK of q) |
+//! | `/reference/ee_pose`       | geometry_msgs/msg/PoseStamped (Cartesian target) |
+//! | `/timing/plant`            | torqueloop_msgs/msg/PlantTiming      |
+//! | `/timing/controller`       | torqueloop_msgs/msg/ControllerTiming |
+//! | `/controller/status`       | torqueloop_msgs/msg/ControllerStatus |
+//! | `/events`                  | torqueloop_msgs/msg/Event            |
+//! | `/histograms`              | torqueloop_msgs/msg/Histogram        |
+//!
+//! Time base: every message's `header.stamp` and MCAP log time is plant
+//! time (`seq · period` of the state it belongs to, from 0); MCAP publish
+//! time is the `CLOCK_MONOTONIC` ns at which the loop published it.
+
+use serde::{Deserialize, Serialize};
+
+/// MCAP message encoding of every channel.
+pub const MESSAGE_ENCODING: &str = "cdr";
+/// MCAP schema encoding of every schema.
+pub const SCHEMA_ENCODING: &str = "ros2msg";
+/// MCAP header profile.
+pub const PROFILE: &str = "ros2";
+
+pub const TOPIC_JOINT_STATES: &str = "/joint_states";
+pub const TOPIC_REFERENCE_JOINT_STATES: &str = "/reference/joint_states";
+pub const TOPIC_EE_POSE: &str = "/ee_pose";
+pub const TOPIC_REFERENCE_EE_POSE: &str = "/reference/ee_pose";
+pub const TOPIC_PLANT_TIMING: &str = "/timing/plant";
+pub const TOPIC_CONTROLLER_TIMING: &str = "/timing/controller";
+pub const TOPIC_CONTROLLER_STATUS: &str = "/controller/status";
+pub const TOPIC_EVENTS: &str = "/events";
+pub const TOPIC_HISTOGRAMS: &str = "/histograms";
+
+/// Frame id of poses (the model's world frame).
+pub const WORLD_FRAME: &str = "world";
+
+const SEP: &str =
+    "================================================================================\n";
+
+const TIME_DEF: &str = "int32 sec\nuint32 nanosec\n";
+const HEADER_DEF: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
+
+fn with_deps(main: &str, deps: &[(&str, &str)]) -> String {
+    let mut s = main.to_string();
+    for (name, def) in deps {
+        s.push_str(SEP);
+        s.push_str("MSG: ");
+        s.push_str(name);
+        s.push('\n');
+        s.push_str(def);
+    }
+    s
+}
+
+/// `(schema name, ros2msg text)` of every message type in a log.
+pub fn schemas() -> Vec<(&'static str, String)> {
+    let header_deps = [
+        ("std_msgs/Header", HEADER_DEF),
+        ("builtin_interfaces/Time", TIME_DEF),
+    ];
+    vec![
+        (
+            JointState::NAME,
+            with_deps(
+                "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+                &header_deps,
+            ),
+        ),
+        (
+            PoseStamped::NAME,
+            with_deps(
+                "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
+                &[
+                    header_deps[0],
+                    header_deps[1],
+                    (
+                        "geometry_msgs/Pose",
+                        "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
+                    ),
+                    ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n"),
+                    (
+                        "geometry_msgs/Quaternion",
+                        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+                    ),
+                ],
+            ),
+        ),
+        (PlantTiming::NAME, PlantTiming::DEF.to_string()),
+        (ControllerTiming::NAME, ControllerTiming::DEF.to_string()),
+        (ControllerStatus::NAME, ControllerStatus::DEF.to_string()),
+        (Event::NAME, Event::DEF.to_string()),
+        (Histogram::NAME, Histogram::DEF.to_string()),
+    ]
+}
+
+/// `builtin_interfaces/Time`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From nanoseconds since the start of the run.
+    pub fn from_ns(ns: u64) -> Self {
+        Self {
+            sec: (ns / 1_000_000_000).min(i32::MAX as u64) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
+    }
+
+    pub fn to_ns(self) -> u64 {
+        self.sec.max(0) as u64 * 1_000_000_000 + self.nanosec as u64
+    }
+
+    pub fn to_secs(self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/msg/JointState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+impl JointState {
+    pub const NAME: &'static str = "sensor_msgs/msg/JointState";
+}
+
+/// `geometry_msgs/Point`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+/// `geometry_msgs/Quaternion`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+/// `geometry_msgs/Pose`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+impl PoseStamped {
+    pub const NAME: &'static str = "geometry_msgs/msg/PoseStamped";
+}
+
+/// `torqueloop_msgs/msg/PlantTiming`: one plant tick.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantTiming {
+    /// Sequence number of the state published at the end of the tick.
+    pub seq: u64,
+    pub scheduled_ns: u64,
+    pub woken_ns: u64,
+    pub done_ns: u64,
+    /// woken − scheduled.
+    pub lateness_ns: i64,
+    /// done − woken (command intake, integration, publish).
+    pub compute_ns: i64,
+    /// Command publish − publish of the state it answers; −1: no command.
+    pub round_trip_ns: i64,
+    /// `seq` of the state the applied command answered; −1: missed.
+    pub answered_seq: i64,
+    /// No fresh command for this tick (the controller missed its deadline).
+    pub missed: bool,
+    /// The plant woke after the next deadline had already passed.
+    pub overrun: bool,
+    pub safe_mode: bool,
+    pub saturated: bool,
+    /// `StateMsg::flags` of the published state.
+    pub state_flags: u32,
+    /// Plant event bits of the tick.
+    pub events: u32,
+}
+
+impl PlantTiming {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/PlantTiming";
+    const DEF: &'static str = "\
+# One plant tick of a torqueloop run. Times: CLOCK_MONOTONIC ns.
+uint64 seq
+uint64 scheduled_ns
+uint64 woken_ns
+uint64 done_ns
+int64 lateness_ns
+int64 compute_ns
+int64 round_trip_ns
+int64 answered_seq
+bool missed
+bool overrun
+bool safe_mode
+bool saturated
+uint32 state_flags
+uint32 events
+";
+}
+
+/// `torqueloop_msgs/msg/ControllerTiming`: one controller answer.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ControllerTiming {
+    /// The controller's record number (0, 1, ... per controller process).
+    pub seq: u64,
+    /// The state it answered.
+    pub answers_seq: u64,
+    pub state_published_ns: u64,
+    pub received_ns: u64,
+    pub sent_ns: u64,
+    /// received − state published.
+    pub receive_latency_ns: i64,
+    /// sent − received (reference, control law, publish).
+    pub compute_ns: i64,
+}
+
+impl ControllerTiming {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/ControllerTiming";
+    const DEF: &'static str = "\
+# One controller answer of a torqueloop run. Times: CLOCK_MONOTONIC ns.
+uint64 seq
+uint64 answers_seq
+uint64 state_published_ns
+uint64 received_ns
+uint64 sent_ns
+int64 receive_latency_ns
+int64 compute_ns
+";
+}
+
+/// `torqueloop_msgs/msg/ControllerStatus`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ControllerStatus {
+    pub answers_seq: u64,
+    pub saturated: bool,
+    pub singular: bool,
+    pub nonfinite_guard: bool,
+    pub ik_failed: bool,
+    pub tracks_orientation: bool,
+    /// The state it answered was flagged safe mode by the plant.
+    pub plant_safe_mode: bool,
+    /// Yoshikawa manipulability √det(J Jᵀ) (0 if not computed).
+    pub manipulability: f64,
+    pub command_flags: u32,
+}
+
+impl ControllerStatus {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/ControllerStatus";
+    const DEF: &'static str = "\
+# Status of one controller answer.
+uint64 answers_seq
+bool saturated
+bool singular
+bool nonfinite_guard
+bool ik_failed
+bool tracks_orientation
+bool plant_safe_mode
+float64 manipulability
+uint32 command_flags
+";
+}
+
+/// `torqueloop_msgs/msg/Event`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// Plant tick (state seq) the event belongs to.
+    pub tick: u64,
+    /// Plant time [s].
+    pub t_plant: f64,
+    /// "plant", "controller" or "recorder".
+    pub source: String,
+    /// e.g. "start", "end", "drop", "safe_mode_enter", "safe_mode_exit".
+    pub kind: String,
+    pub detail: String,
+}
+
+impl Event {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/Event";
+    const DEF: &'static str = "\
+# Something that happened during a run (start, end, drop, safe mode, ...).
+uint64 tick
+float64 t_plant
+string source
+string kind
+string detail
+";
+}
+
+/// `torqueloop_msgs/msg/Histogram`: a latency histogram snapshot.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Histogram {
+    pub source: String,
+    pub metric: String,
+    pub count: u64,
+    pub min_us: f64,
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub p9999_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+    /// The full histogram, HdrHistogram V2 encoding (values in ns).
+    pub hdr_v2: Vec<u8>,
+}
+
+impl Histogram {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/Histogram";
+    const DEF: &'static str = "\
+# A latency histogram of one loop metric, recorded in the loop process.
+string source
+string metric
+uint64 count
+float64 min_us
+float64 p50_us
+float64 p90_us
+float64 p99_us
+float64 p999_us
+float64 p9999_us
+float64 max_us
+float64 mean_us
+# HdrHistogram V2 encoding of the whole histogram (values in ns)
+uint8[] hdr_v2
+";
+}
+
+/// A message could not be encoded or decoded.
+#[derive(Debug, thiserror::Error)]
+#[error("CDR: {0}")]
+pub struct CdrError(String);
+
+/// Encode `msg` as CDR (little endian, with encapsulation header) into
+/// `out`, replacing its contents (reuses the allocation).
+pub fn encode_into<T: Serialize>(msg: &T, out: &mut Vec<u8>) -> Result<(), CdrError> {
+    out.clear();
+    cdr::serialize_into::<_, _, _, cdr::CdrLe>(&mut *out, msg, cdr::Infinite)
+        .map_err(|e| CdrError(e.to_string()))
+}
+
+/// Encode `msg` as CDR into a new buffer.
+pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, CdrError> {
+    let mut v = Vec::new();
+    encode_into(msg, &mut v)?;
+    Ok(v)
+}
+
+/// Decode a CDR message (either endianness, with encapsulation header).
+pub fn decode<'de, T: Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, CdrError> {
+    cdr::deserialize::<T>(bytes).map_err(|e| CdrError(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn joint_state_has_ros2_cdr_layout() {
+        let m = JointState {
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "ab".into(),
+            },
+            name: vec!["j1".into()],
+            position: vec![0.5],
+            velocity: vec![],
+            effort: vec![],
+        };
+        let b = encode(&m).unwrap();
+        // Encapsulation: CDR little endian.
+        assert_eq!(&b[..4], &[0x00, 0x01, 0x00, 0x00]);
+        // stamp.sec, stamp.nanosec
+        assert_eq!(&b[4..12], &[1, 0, 0, 0, 2, 0, 0, 0]);
+        // frame_id: length 3 (with the terminating NUL), "ab\0"
+        assert_eq!(&b[12..19], &[3, 0, 0, 0, b'a', b'b', 0]);
+        // name[]: 1 element, padded to 4 bytes first: offset 19 → 20.
+        assert_eq!(&b[20..24], &[1, 0, 0, 0]);
+        assert_eq!(&b[24..31], &[3, 0, 0, 0, b'j', b'1', 0]);
+        // position[]: count at 32 (aligned to 4), doubles aligned to 8
+        // relative to the end of the encapsulation header.
+        assert_eq!(&b[32..36], &[1, 0, 0, 0]);
+        let off = 4 + ((36 - 4) + 7) / 8 * 8;
+        assert_eq!(f64::from_le_bytes(b[off..off + 8].try_into().unwrap()), 0.5);
+        let back: JointState = decode(&b).unwrap();
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn every_type_round_trips() {
+        let p = PoseStamped {
+            header: Header {
+                stamp: Time::from_ns(1_500_000_000),
+                frame_id: WORLD_FRAME.into(),
+            },
+            pose: Pose {
+                position: Point {
+                    x: 1.0,
+                    y: 2.0,
+                    z: 3.0,
+                },
+                orientation: Quaternion::default(),
+            },
+        };
+        assert_eq!(decode::<PoseStamped>(&encode(&p).unwrap()).unwrap(), p);
+        assert_eq!(p.header.stamp.to_ns(), 1_500_000_000);
+        let t = PlantTiming {
+            seq: 7,
+            round_trip_ns: -1,
+            missed: true,
+            ..Default::default()
+        };
+        assert_eq!(decode::<PlantTiming>(&encode(&t).unwrap()).unwrap(), t);
+        let h = Histogram {
+            metric: "x".into(),
+            hdr_v2: vec![1, 2, 3],
+            ..Default::default()
+        };
+        assert_eq!(decode::<Histogram>(&encode(&h).unwrap()).unwrap(), h);
+        let e = Event {
+            kind: "drop".into(),
+            ..Default::default()
+        };
+        assert_eq!(decode::<Event>(&encode(&e).unwrap()).unwrap(), e);
+    }
+
+    #[test]
+    fn schemas_name_every_dependency() {
+        let s = schemas();
+        assert_eq!(s.len(), 7);
+        let js = &s.iter().find(|(n, _)| *n == JointState::NAME).unwrap().1;
+        assert!(js.contains("MSG: std_msgs/Header") && js.contains("MSG: builtin_interfaces/Time"));
+        let ps = &s.iter().find(|(n, _)| *n == PoseStamped::NAME).unwrap().1;
+        for dep in [
+            "geometry_msgs/Pose",
+            "geometry_msgs/Point",
+            "geometry_msgs/Quaternion",
+        ] {
+            assert!(ps.contains(&format!("MSG: {dep}\n")), "{dep}");
+        }
+    }
+}

@@ -1,0 +1,524 @@
+//! The recorder's MCAP writer.
+//!
+//! Chunked and zstd-compressed on the calling thread (`compression_threads
+//! = 0`: no zstd worker threads), indexed, with a summary section written by
+//! [`McapLog::finish`]. Crash safety: [`McapLog::tick`] closes the open
+//! chunk at least every [`CHUNK_MAX_AGE`], and the file is flushed to the
+//! OS then, so a killed recorder loses at most that much; such a file has
+//! no summary but every closed chunk is readable.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use super::ros::{self, *};
+use crate::ipc::telemetry::{ControllerRecord, NO_COMMAND, PlantRecord};
+use crate::ipc::{command_flags, state_flags};
+
+/// Longest time a chunk stays open.
+pub const CHUNK_MAX_AGE: Duration = Duration::from_millis(100);
+/// Target uncompressed chunk size (chunks close earlier by age at any
+/// realistic rate).
+pub const CHUNK_SIZE: u64 = 4 << 20;
+/// zstd level (fast: the recorder must keep up with 10 kHz on a loaded
+/// machine).
+pub const ZSTD_LEVEL: u32 = 1;
+
+/// Writing the log failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    #[error(transparent)]
+    Cdr(#[from] ros::CdrError),
+}
+
+/// What the writer needs to know about the run.
+#[derive(Clone, Debug)]
+pub struct LogInfo {
+    /// Plant period [ns] (log time = seq · period).
+    pub period_ns: u64,
+    /// Joint names, in model order.
+    pub joint_names: Vec<String>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Channels {
+    joint_states: u16,
+    reference_joint_states: u16,
+    ee_pose: u16,
+    reference_ee_pose: u16,
+    plant_timing: u16,
+    controller_timing: u16,
+    controller_status: u16,
+    events: u16,
+    histograms: u16,
+}
+
+/// Messages written per topic.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct WrittenCounts {
+    pub per_topic: BTreeMap<&'static str, u64>,
+    pub total: u64,
+}
+
+/// An MCAP log being written.
+pub struct McapLog<W: Write + Seek> {
+    w: mcap::Writer<W>,
+    ch: Channels,
+    info: LogInfo,
+    buf: Vec<u8>,
+    js: JointState,
+    pose: PoseStamped,
+    last_chunk: Instant,
+    counts: WrittenCounts,
+    event_seq: u32,
+    histogram_seq: u32,
+}
+
+impl McapLog<BufWriter<File>> {
+    /// Create (truncate) `path`.
+    pub fn create(path: &Path, info: LogInfo) -> Result<Self, LogError> {
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::new(BufWriter::with_capacity(1 << 20, file), info)
+    }
+}
+
+fn options() -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .profile(PROFILE)
+        .library(concat!("torqueloop ", env!("CARGO_PKG_VERSION")))
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(ZSTD_LEVEL)
+        .compression_threads(0)
+        .chunk_size(Some(CHUNK_SIZE))
+}
+
+impl<W: Write + Seek> McapLog<W> {
+    /// Start a log on `w`: header, schemas and channels.
+    pub fn new(w: W, info: LogInfo) -> Result<Self, LogError> {
+        let mut w = options().create(w)?;
+        let mut schema_ids = BTreeMap::new();
+        for (name, def) in schemas() {
+            let id = w.add_schema(name, SCHEMA_ENCODING, def.as_bytes())?;
+            schema_ids.insert(name, id);
+        }
+        let none = BTreeMap::new();
+        let mut channel = |topic: &str, ty: &str| -> Result<u16, LogError> {
+            Ok(w.add_channel(schema_ids[ty], topic, MESSAGE_ENCODING, &none)?)
+        };
+        let ch = Channels {
+            joint_states: channel(TOPIC_JOINT_STATES, JointState::NAME)?,
+            reference_joint_states: channel(TOPIC_REFERENCE_JOINT_STATES, JointState::NAME)?,
+            ee_pose: channel(TOPIC_EE_POSE, PoseStamped::NAME)?,
+            reference_ee_pose: channel(TOPIC_REFERENCE_EE_POSE, PoseStamped::NAME)?,
+            plant_timing: channel(TOPIC_PLANT_TIMING, PlantTiming::NAME)?,
+            controller_timing: channel(TOPIC_CONTROLLER_TIMING, ControllerTiming::NAME)?,
+            controller_status: channel(TOPIC_CONTROLLER_STATUS, ControllerStatus::NAME)?,
+            events: channel(TOPIC_EVENTS, Event::NAME)?,
+            histograms: channel(TOPIC_HISTOGRAMS, Histogram::NAME)?,
+        };
+        let js = JointState {
+            name: info.joint_names.clone(),
+            ..JointState::default()
+        };
+        Ok(Self {
+            w,
+            ch,
+            info,
+            buf: Vec::with_capacity(1024),
+            js,
+            pose: PoseStamped {
+                header: Header {
+                    stamp: Time::default(),
+                    frame_id: WORLD_FRAME.to_string(),
+                },
+                pose: Pose::default(),
+            },
+            last_chunk: Instant::now(),
+            counts: WrittenCounts::default(),
+            event_seq: 0,
+            histogram_seq: 0,
+        })
+    }
+
+    fn log_time(&self, seq: u64) -> u64 {
+        seq.saturating_mul(self.info.period_ns)
+    }
+
+    fn put<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        topic: &'static str,
+        sequence: u64,
+        log_time: u64,
+        publish_time: u64,
+        msg: &T,
+    ) -> Result<(), LogError> {
+        ros::encode_into(msg, &mut self.buf)?;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: sequence as u32,
+            log_time,
+            publish_time,
+        };
+        self.w.write_to_known_channel(&header, &self.buf)?;
+        *self.counts.per_topic.entry(topic).or_insert(0) += 1;
+        self.counts.total += 1;
+        Ok(())
+    }
+
+    fn fill_joint_state(&mut self, stamp: Time, q: &[f64], qd: &[f64], tau: &[f64]) {
+        self.js.header.stamp = stamp;
+        for (v, src) in [
+            (&mut self.js.position, q),
+            (&mut self.js.velocity, qd),
+            (&mut self.js.effort, tau),
+        ] {
+            v.clear();
+            v.extend_from_slice(src);
+        }
+    }
+
+    fn put_pose(
+        &mut self,
+        channel: u16,
+        topic: &'static str,
+        seq: u64,
+        publish: u64,
+        position: [f64; 3],
+        quat_xyzw: [f64; 4],
+    ) -> Result<(), LogError> {
+        let t = self.log_time(seq);
+        self.pose.header.stamp = Time::from_ns(t);
+        self.pose.pose = Pose {
+            position: Point {
+                x: position[0],
+                y: position[1],
+                z: position[2],
+            },
+            orientation: Quaternion {
+                x: quat_xyzw[0],
+                y: quat_xyzw[1],
+                z: quat_xyzw[2],
+                w: quat_xyzw[3],
+            },
+        };
+        let pose = std::mem::take(&mut self.pose);
+        let r = self.put(channel, topic, seq, t, publish, &pose);
+        self.pose = pose;
+        r
+    }
+
+    /// One plant record: `/joint_states`, `/ee_pose` (if `ee` = position,
+    /// quaternion xyzw is given) and, for ticks (seq ≥ 1), `/timing/plant`.
+    pub fn write_plant(
+        &mut self,
+        rec: &PlantRecord,
+        ee: Option<([f64; 3], [f64; 4])>,
+    ) -> Result<(), LogError> {
+        let s = &rec.state;
+        let seq = s.seq;
+        let t = self.log_time(seq);
+        self.fill_joint_state(Time::from_ns(t), s.q(), s.qd(), s.tau_applied());
+        let js = std::mem::take(&mut self.js);
+        let r = self.put(
+            self.ch.joint_states,
+            TOPIC_JOINT_STATES,
+            seq,
+            t,
+            s.t_pub_ns,
+            &js,
+        );
+        self.js = js;
+        r?;
+        if let Some((p, q)) = ee {
+            self.put_pose(self.ch.ee_pose, TOPIC_EE_POSE, seq, s.t_pub_ns, p, q)?;
+        }
+        if seq >= 1 {
+            let lateness = rec.t_woke_ns as i64 - rec.t_scheduled_ns as i64;
+            let timing = PlantTiming {
+                seq,
+                scheduled_ns: rec.t_scheduled_ns,
+                woken_ns: rec.t_woke_ns,
+                done_ns: rec.t_done_ns,
+                lateness_ns: lateness,
+                compute_ns: rec.t_done_ns as i64 - rec.t_woke_ns as i64,
+                round_trip_ns: signed_or_none(rec.round_trip_ns),
+                answered_seq: signed_or_none(rec.answered_seq),
+                missed: rec.missed != 0,
+                overrun: lateness >= self.info.period_ns as i64,
+                safe_mode: s.flags & state_flags::SAFE_MODE != 0,
+                saturated: s.flags & state_flags::SATURATED != 0,
+                state_flags: s.flags,
+                events: rec.events,
+            };
+            self.put(
+                self.ch.plant_timing,
+                TOPIC_PLANT_TIMING,
+                seq,
+                t,
+                rec.t_done_ns,
+                &timing,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// One controller record: `/reference/joint_states`,
+    /// `/reference/ee_pose` (Cartesian commands), `/timing/controller`,
+    /// `/controller/status`.
+    pub fn write_controller(&mut self, rec: &ControllerRecord) -> Result<(), LogError> {
+        let c = &rec.cmd;
+        let n = (c.dof as usize).min(crate::ipc::MAX_DOF);
+        let answers = c.answers_seq;
+        let t = self.log_time(answers);
+        let sent = c.t_sent_ns;
+        self.fill_joint_state(Time::from_ns(t), &c.q_d[..n], &c.qd_d[..n], &c.tau[..n]);
+        let js = std::mem::take(&mut self.js);
+        let r = self.put(
+            self.ch.reference_joint_states,
+            TOPIC_REFERENCE_JOINT_STATES,
+            answers,
+            t,
+            sent,
+            &js,
+        );
+        self.js = js;
+        r?;
+        if let Some((x, q)) = c.cartesian() {
+            self.put_pose(
+                self.ch.reference_ee_pose,
+                TOPIC_REFERENCE_EE_POSE,
+                answers,
+                sent,
+                x,
+                q,
+            )?;
+        }
+        let timing = ControllerTiming {
+            seq: rec.log_seq,
+            answers_seq: answers,
+            state_published_ns: rec.t_state_pub_ns,
+            received_ns: c.t_state_received_ns,
+            sent_ns: sent,
+            receive_latency_ns: c.t_state_received_ns as i64 - rec.t_state_pub_ns as i64,
+            compute_ns: sent as i64 - c.t_state_received_ns as i64,
+        };
+        self.put(
+            self.ch.controller_timing,
+            TOPIC_CONTROLLER_TIMING,
+            rec.log_seq,
+            t,
+            sent,
+            &timing,
+        )?;
+        let f = c.flags;
+        let status = ControllerStatus {
+            answers_seq: answers,
+            saturated: f & command_flags::SATURATED != 0,
+            singular: f & command_flags::SINGULAR != 0,
+            nonfinite_guard: f & command_flags::NONFINITE_GUARD != 0,
+            ik_failed: f & command_flags::IK_FAILED != 0,
+            tracks_orientation: f & command_flags::ORIENTATION != 0,
+            plant_safe_mode: rec.state_flags & state_flags::SAFE_MODE != 0,
+            manipulability: rec.manipulability,
+            command_flags: f,
+        };
+        self.put(
+            self.ch.controller_status,
+            TOPIC_CONTROLLER_STATUS,
+            rec.log_seq,
+            t,
+            sent,
+            &status,
+        )
+    }
+
+    /// An `/events` message at plant tick `ev.tick`.
+    pub fn write_event(&mut self, ev: &Event, publish_time: u64) -> Result<(), LogError> {
+        let t = self.log_time(ev.tick);
+        let seq = self.event_seq;
+        self.event_seq += 1;
+        self.put(
+            self.ch.events,
+            TOPIC_EVENTS,
+            seq as u64,
+            t,
+            publish_time,
+            ev,
+        )
+    }
+
+    /// A `/histograms` snapshot at plant time `log_time_ns`.
+    pub fn write_histogram(
+        &mut self,
+        h: &Histogram,
+        log_time_ns: u64,
+        publish_time: u64,
+    ) -> Result<(), LogError> {
+        let seq = self.histogram_seq;
+        self.histogram_seq += 1;
+        self.put(
+            self.ch.histograms,
+            TOPIC_HISTOGRAMS,
+            seq as u64,
+            log_time_ns,
+            publish_time,
+            h,
+        )
+    }
+
+    /// A metadata record.
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), LogError> {
+        self.w.write_metadata(&mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: entries,
+        })?;
+        Ok(())
+    }
+
+    /// An attachment (e.g. the experiment file).
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+        time_ns: u64,
+    ) -> Result<(), LogError> {
+        self.w.attach(&mcap::Attachment {
+            log_time: time_ns,
+            create_time: time_ns,
+            name: name.to_string(),
+            media_type: media_type.to_string(),
+            data: std::borrow::Cow::Borrowed(data),
+        })?;
+        Ok(())
+    }
+
+    /// Close the open chunk if it is [`CHUNK_MAX_AGE`] old (and hand the
+    /// bytes to the OS). Call often.
+    pub fn tick(&mut self) -> Result<(), LogError> {
+        if self.last_chunk.elapsed() >= CHUNK_MAX_AGE {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Close the open chunk now and flush the file.
+    pub fn flush(&mut self) -> Result<(), LogError> {
+        self.w.flush()?;
+        self.last_chunk = Instant::now();
+        Ok(())
+    }
+
+    /// Messages written so far.
+    pub fn counts(&self) -> &WrittenCounts {
+        &self.counts
+    }
+
+    /// Write the summary section and footer; returns the inner writer.
+    pub fn finish(mut self) -> Result<W, LogError> {
+        self.w.finish()?;
+        let mut inner = self.w.into_inner();
+        inner.flush().map_err(|source| LogError::Io {
+            path: "log".into(),
+            source,
+        })?;
+        Ok(inner)
+    }
+}
+
+fn signed_or_none(v: u64) -> i64 {
+    if v == NO_COMMAND { -1 } else { v as i64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ipc::{CommandMsg, StateMsg};
+    use std::io::Cursor;
+
+    fn info() -> LogInfo {
+        LogInfo {
+            period_ns: 1_000_000,
+            joint_names: vec!["a".into(), "b".into()],
+        }
+    }
+
+    fn plant(seq: u64) -> PlantRecord {
+        let mut s = StateMsg::with_dof(2).unwrap();
+        s.seq = seq;
+        s.t_pub_ns = 1000 + seq;
+        s.fill(&[seq as f64, 1.0], &[0.5, -0.5], &[2.0, 3.0])
+            .unwrap();
+        PlantRecord {
+            state: s,
+            t_scheduled_ns: 10,
+            t_woke_ns: 15,
+            t_done_ns: 40,
+            round_trip_ns: 7,
+            answered_seq: seq.saturating_sub(1),
+            ..PlantRecord::zeroed()
+        }
+    }
+
+    #[test]
+    fn written_log_reads_back() {
+        let mut log = McapLog::new(Cursor::new(Vec::new()), info()).unwrap();
+        for k in 0..5 {
+            log.write_plant(&plant(k), Some(([1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0])))
+                .unwrap();
+        }
+        let mut c = CommandMsg::with_dof(2).unwrap();
+        c.answers_seq = 3;
+        c.set_cartesian([0.1, 0.2, 0.3], [0.0, 0.0, 0.0, 1.0]);
+        let rec = ControllerRecord {
+            cmd: c,
+            ..ControllerRecord::zeroed()
+        };
+        log.write_controller(&rec).unwrap();
+        log.metadata("m", BTreeMap::from([("k".into(), "v".into())]))
+            .unwrap();
+        let bytes = log.finish().unwrap().into_inner();
+        let mut topics = BTreeMap::<String, u64>::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            *topics.entry(m.channel.topic.clone()).or_default() += 1;
+            if m.channel.topic == TOPIC_JOINT_STATES {
+                let js: JointState = ros::decode(&m.data).unwrap();
+                assert_eq!(js.name, ["a", "b"]);
+                assert_eq!(js.position[0] as u64 * 1_000_000, m.log_time);
+                assert_eq!(js.effort, [2.0, 3.0]);
+            }
+            if m.channel.topic == TOPIC_REFERENCE_EE_POSE {
+                let p: PoseStamped = ros::decode(&m.data).unwrap();
+                assert_eq!(p.pose.position.z, 0.3);
+                assert_eq!(m.log_time, 3_000_000);
+            }
+        }
+        assert_eq!(topics[TOPIC_JOINT_STATES], 5);
+        assert_eq!(topics[TOPIC_EE_POSE], 5);
+        assert_eq!(topics[TOPIC_PLANT_TIMING], 4, "state 0 has no tick");
+        assert_eq!(topics[TOPIC_REFERENCE_JOINT_STATES], 1);
+        assert_eq!(topics[TOPIC_CONTROLLER_STATUS], 1);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        // 5 + 5 + 4 plant, 4 controller messages.
+        assert_eq!(summary.stats.unwrap().message_count, 18);
+    }
+}

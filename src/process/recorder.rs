@@ -1,0 +1,759 @@
+//! The recorder: telemetry records → one MCAP file per run.
+//!
+//! [`Recorder`] turns [`PlantRecord`]s, [`ControllerRecord`]s and
+//! [`ReportMsg`]s into the log's messages (see [`crate::log::ros`]): it
+//! computes the end-effector pose from each state with its own model,
+//! checks every sequence number (a gap is counted and logged as a `drop`
+//! event, never silent), turns safe-mode flag changes into events, writes
+//! histogram snapshots to `/histograms` and to `.hgrm` files next to the
+//! log, and records the metadata and attachments of the run.
+//!
+//! [`run_recorder`] is the `torqueloop record` process: it subscribes to the
+//! experiment's log services and writes until the plant's final record has
+//! arrived and both loops have gone (or SIGINT/SIGTERM, or the plant falls
+//! silent), then finalizes the file. [`record_lockstep_in_process`] writes
+//! the same log from an in-process lockstep run (tests, benchmarks).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Rotation3, UnitQuaternion};
+use serde::Serialize;
+use thiserror::Error;
+
+use super::core::{ControllerCore, PlantCore, Summary};
+use crate::config::{BuildError, Experiment};
+use crate::dynamics::{self, Data};
+use crate::ipc::telemetry::{
+    ControllerRecord, LogRecord, NO_COMMAND, PlantRecord, Received, ReportMsg, Source,
+    TelemetrySubscriber, report_kind,
+};
+use crate::ipc::{IpcError, state_flags};
+use crate::log::ros::{Event, Histogram};
+use crate::log::writer::{LogError, LogInfo, McapLog};
+use crate::model::Model;
+use crate::rt::clock::now_ns;
+use crate::rt::hist;
+
+/// How long the recorder waits for the loops to appear.
+pub const RECORDER_STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
+/// After the plant's final record: how long to wait for the loops' last
+/// records and reports.
+pub const RECORDER_LINGER: Duration = Duration::from_secs(2);
+/// With no data and no plant publisher for this long, the plant is gone.
+pub const RECORDER_SILENCE: Duration = Duration::from_secs(2);
+
+/// Failures of the recorder.
+#[derive(Debug, Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Log(#[from] LogError),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Counts of one record stream.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct StreamStats {
+    pub records: u64,
+    /// Records missing from the sequence (dropped somewhere on the way).
+    pub dropped: u64,
+    /// Records that arrived twice or out of order (ignored).
+    pub out_of_order: u64,
+    /// Sender restarts (a new epoch).
+    pub restarts: u64,
+}
+
+/// What a recorder wrote.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RecorderStats {
+    pub path: String,
+    pub plant: StreamStats,
+    pub controller: StreamStats,
+    pub reports: u64,
+    pub messages: u64,
+    pub safe_mode_events: u64,
+    /// The plant's final state was recorded.
+    pub complete: bool,
+    /// The recording ended on SIGINT/SIGTERM.
+    pub interrupted: bool,
+    /// The plant went away without its final state.
+    pub plant_lost: bool,
+    pub hgrm_files: Vec<String>,
+    /// Recorder process CPU time [s] (user + system) over the recording.
+    pub cpu_s: f64,
+    pub wall_s: f64,
+}
+
+impl RecorderStats {
+    pub fn dropped(&self) -> u64 {
+        self.plant.dropped + self.controller.dropped
+    }
+}
+
+#[derive(Debug, Default)]
+struct SeqCheck {
+    epoch: Option<u64>,
+    next: u64,
+    stats: StreamStats,
+}
+
+impl SeqCheck {
+    /// Account for `seq` from the sender `epoch`; returns the number of
+    /// records missing before it, or None if it is a duplicate/old.
+    fn check(&mut self, epoch: u64, seq: u64) -> Option<u64> {
+        if self.epoch != Some(epoch) {
+            if self.epoch.is_some() {
+                self.stats.restarts += 1;
+            }
+            self.epoch = Some(epoch);
+            // Every sender numbers from 0: records missing at its start are
+            // drops too.
+            self.next = 0;
+        }
+        if seq < self.next {
+            self.stats.out_of_order += 1;
+            return None;
+        }
+        let gap = seq - self.next;
+        self.stats.dropped += gap;
+        self.stats.records += 1;
+        self.next = seq + 1;
+        Some(gap)
+    }
+}
+
+/// Machine facts recorded in the log's metadata.
+pub fn machine_metadata() -> BTreeMap<String, String> {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
+    let cpuinfo = read("/proc/cpuinfo");
+    let cpu_model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .unwrap_or("unknown")
+        .trim()
+        .to_string();
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let mut m = BTreeMap::new();
+    m.insert(
+        "kernel".into(),
+        read("/proc/sys/kernel/osrelease").trim().to_string(),
+    );
+    m.insert(
+        "kernel_version".into(),
+        read("/proc/sys/kernel/version").trim().to_string(),
+    );
+    m.insert(
+        "hostname".into(),
+        read("/proc/sys/kernel/hostname").trim().to_string(),
+    );
+    m.insert("cpu_model".into(), cpu_model);
+    m.insert("cores".into(), cores.to_string());
+    let preempt_rt = std::path::Path::new("/sys/kernel/realtime").exists();
+    m.insert("preempt_rt".into(), preempt_rt.to_string());
+    m
+}
+
+fn process_cpu_s() -> f64 {
+    let mut ru = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage fills the struct we own.
+    let ok = unsafe { libc::getrusage(libc::RUSAGE_SELF, ru.as_mut_ptr()) } == 0;
+    if !ok {
+        return 0.0;
+    }
+    // SAFETY: initialised by the successful call above.
+    let ru = unsafe { ru.assume_init() };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+/// Turns telemetry into an MCAP file.
+pub struct Recorder {
+    log: McapLog<BufWriter<File>>,
+    path: PathBuf,
+    model: Model,
+    data: Data,
+    plant_seq: SeqCheck,
+    controller_seq: SeqCheck,
+    last_plant_flags: u32,
+    last_tick: u64,
+    period_ns: u64,
+    stats: RecorderStats,
+    started: Instant,
+    cpu0: f64,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.path)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The `.hgrm` file of `source`'s `metric` for the log at `out`:
+/// `<dir>/<stem>.<source>.<metric>.hgrm`.
+pub fn hgrm_path(out: &Path, source: &str, metric: &str) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or("run".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}.{source}.{metric}.hgrm"))
+}
+
+impl Recorder {
+    /// Create the log at `out` for `exp` and write its metadata and
+    /// attachments.
+    pub fn create(exp: &Experiment, out: &Path) -> Result<Self, RecordError> {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| RecordError::Io {
+                path: dir.display().to_string(),
+                source,
+            })?;
+        }
+        let model = exp.plant_model.clone();
+        let info = LogInfo {
+            period_ns: exp.period_ns,
+            joint_names: model.joints.iter().map(|j| j.name.clone()).collect(),
+        };
+        let mut log = McapLog::create(out, info)?;
+        let t0 = now_ns();
+        let mut run = BTreeMap::new();
+        run.insert(
+            "torqueloop_version".into(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        );
+        run.insert("experiment".into(), exp.name.clone());
+        run.insert("experiment_file".into(), exp.path.display().to_string());
+        run.insert("robot_file".into(), exp.robot_path.display().to_string());
+        run.insert("rate_hz".into(), exp.rate_hz.to_string());
+        run.insert("period_ns".into(), exp.period_ns.to_string());
+        run.insert("duration_s".into(), exp.duration.to_string());
+        run.insert("ticks".into(), exp.ticks.to_string());
+        run.insert("clock".into(), format!("{:?}", exp.clock).to_lowercase());
+        run.insert("controller_law".into(), exp.controller.law().to_string());
+        run.insert(
+            "reference".into(),
+            match &exp.trajectory {
+                crate::config::TrajectorySection::Joint(_) => "joint",
+                crate::config::TrajectorySection::Cartesian(_) => "cartesian",
+            }
+            .to_string(),
+        );
+        run.insert("start_monotonic_ns".into(), t0.to_string());
+        log.metadata("torqueloop.run", run)?;
+        log.metadata(
+            "torqueloop.experiment_config",
+            BTreeMap::from([
+                ("path".into(), exp.path.display().to_string()),
+                ("toml".into(), exp.text.clone()),
+            ]),
+        )?;
+        for (name, m) in [
+            ("plant", &exp.plant_model),
+            ("controller", &exp.controller_model),
+        ] {
+            log.metadata(&format!("torqueloop.model.{name}"), model_metadata(m))?;
+        }
+        log.metadata("torqueloop.machine", machine_metadata())?;
+        log.attach(
+            &file_name(&exp.path),
+            "application/toml",
+            exp.text.as_bytes(),
+            0,
+        )?;
+        // The robot description: the robot file and, if it points to one,
+        // the URDF it loads.
+        for p in robot_files(&exp.robot_path) {
+            if let Ok(bytes) = std::fs::read(&p) {
+                let media = match p.extension().and_then(|e| e.to_str()) {
+                    Some("urdf") => "application/xml",
+                    Some("toml") => "application/toml",
+                    _ => "application/octet-stream",
+                };
+                log.attach(&file_name(&p), media, &bytes, 0)?;
+            }
+        }
+        log.flush()?;
+        let data = Data::new(&model);
+        Ok(Self {
+            log,
+            path: out.to_path_buf(),
+            model,
+            data,
+            plant_seq: SeqCheck::default(),
+            controller_seq: SeqCheck::default(),
+            last_plant_flags: 0,
+            last_tick: 0,
+            period_ns: exp.period_ns,
+            stats: RecorderStats {
+                path: out.display().to_string(),
+                ..RecorderStats::default()
+            },
+            started: Instant::now(),
+            cpu0: process_cpu_s(),
+        })
+    }
+
+    fn event(
+        &mut self,
+        tick: u64,
+        source: &str,
+        kind: &str,
+        detail: String,
+    ) -> Result<(), RecordError> {
+        let ev = Event {
+            tick,
+            t_plant: tick as f64 * self.log_period_s(),
+            source: source.into(),
+            kind: kind.into(),
+            detail,
+        };
+        self.log.write_event(&ev, now_ns())?;
+        Ok(())
+    }
+
+    fn log_period_s(&self) -> f64 {
+        self.period_ns as f64 * 1e-9
+    }
+
+    /// One plant record from the sender `epoch`.
+    pub fn plant(&mut self, epoch: u64, rec: &PlantRecord) -> Result<(), RecordError> {
+        let seq = rec.state.seq;
+        let Some(gap) = self.plant_seq.check(epoch, seq) else {
+            return Ok(());
+        };
+        if gap > 0 {
+            self.event(
+                seq,
+                "recorder",
+                "drop",
+                format!("{gap} plant records missing before state {seq}"),
+            )?;
+        }
+        if seq == 0 {
+            self.event(
+                0,
+                "plant",
+                "start",
+                format!("experiment started, {} joints", rec.state.dof),
+            )?;
+        }
+        let flags = rec.state.flags;
+        let was_safe = self.last_plant_flags & state_flags::SAFE_MODE != 0;
+        let safe = flags & state_flags::SAFE_MODE != 0;
+        if safe != was_safe {
+            self.stats.safe_mode_events += safe as u64;
+            let kind = if safe {
+                "safe_mode_enter"
+            } else {
+                "safe_mode_exit"
+            };
+            self.event(
+                seq,
+                "plant",
+                kind,
+                format!("plant state flags {flags:#x}, event bits {:#x}", rec.events),
+            )?;
+        }
+        self.last_plant_flags = flags;
+        self.last_tick = seq;
+        let n = (rec.state.dof as usize).min(self.model.dof());
+        let ee = (n == self.model.dof()).then(|| {
+            dynamics::forward_kinematics(&self.model, &mut self.data, &rec.state.q[..n]);
+            let f = dynamics::kinematics::frame_pose(&self.data, self.model.ee_frame);
+            let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(f.rot));
+            ([f.trans.x, f.trans.y, f.trans.z], [q.i, q.j, q.k, q.w])
+        });
+        self.log.write_plant(rec, ee)?;
+        if rec.state.is_final() {
+            self.stats.complete = true;
+            self.event(seq, "plant", "end", format!("final state {seq}"))?;
+        }
+        Ok(())
+    }
+
+    /// One controller record from the sender `epoch`.
+    pub fn controller(&mut self, epoch: u64, rec: &ControllerRecord) -> Result<(), RecordError> {
+        let restarts = self.controller_seq.stats.restarts;
+        let had_epoch = self.controller_seq.epoch.is_some();
+        let Some(gap) = self.controller_seq.check(epoch, rec.log_seq) else {
+            return Ok(());
+        };
+        let tick = rec.cmd.answers_seq;
+        if had_epoch && self.controller_seq.stats.restarts > restarts {
+            self.event(
+                tick,
+                "controller",
+                "reattach",
+                "a new controller process attached".into(),
+            )?;
+        }
+        if gap > 0 {
+            self.event(
+                tick,
+                "recorder",
+                "drop",
+                format!(
+                    "{gap} controller records missing before record {}",
+                    rec.log_seq
+                ),
+            )?;
+        }
+        self.log.write_controller(rec)?;
+        Ok(())
+    }
+
+    /// A report of a loop process.
+    pub fn report(&mut self, msg: &ReportMsg) -> Result<(), RecordError> {
+        self.stats.reports += 1;
+        let source = msg.source().map_or("unknown", Source::name);
+        let name = msg.name();
+        match msg.kind {
+            report_kind::HISTOGRAM => match hist::decode_v2(msg.data()) {
+                Ok(h) => {
+                    let s = hist::LatencyStats::of(&h);
+                    let us = |v: u64| v as f64 / 1e3;
+                    let m = Histogram {
+                        source: source.into(),
+                        metric: name.clone(),
+                        count: s.count,
+                        min_us: us(s.min_ns),
+                        p50_us: us(s.p50_ns),
+                        p90_us: us(s.p90_ns),
+                        p99_us: us(s.p99_ns),
+                        p999_us: us(s.p999_ns),
+                        p9999_us: us(s.p9999_ns),
+                        max_us: us(s.max_ns),
+                        mean_us: s.mean_ns / 1e3,
+                        hdr_v2: msg.data().to_vec(),
+                    };
+                    let t = self.last_tick.saturating_mul(self.period_ns);
+                    self.log.write_histogram(&m, t, now_ns())?;
+                    let path = hgrm_path(&self.path, source, &name);
+                    let mut f = File::create(&path).map_err(|source| RecordError::Io {
+                        path: path.display().to_string(),
+                        source,
+                    })?;
+                    hist::write_hgrm(&h, &mut f).map_err(|source| RecordError::Io {
+                        path: path.display().to_string(),
+                        source,
+                    })?;
+                    self.stats.hgrm_files.push(path.display().to_string());
+                }
+                Err(e) => self.event(
+                    self.last_tick,
+                    source,
+                    "bad_report",
+                    format!("histogram {name}: {e}"),
+                )?,
+            },
+            report_kind::RT_SETTINGS | report_kind::SUMMARY => {
+                let what = if msg.kind == report_kind::RT_SETTINGS {
+                    "realtime"
+                } else {
+                    "summary"
+                };
+                let text = String::from_utf8_lossy(msg.data()).into_owned();
+                let mut m = BTreeMap::new();
+                if let Ok(serde_json::Value::Object(obj)) =
+                    serde_json::from_str::<serde_json::Value>(&text)
+                {
+                    for (k, v) in obj {
+                        m.insert(
+                            k,
+                            match v {
+                                serde_json::Value::String(s) => s,
+                                v => v.to_string(),
+                            },
+                        );
+                    }
+                } else {
+                    m.insert("text".into(), text);
+                }
+                self.log
+                    .metadata(&format!("torqueloop.{what}.{source}"), m)?;
+            }
+            report_kind::EVENT => {
+                let text = String::from_utf8_lossy(msg.data()).into_owned();
+                self.event(self.last_tick, source, &name, text)?;
+            }
+            k => self.event(
+                self.last_tick,
+                source,
+                "unknown_report",
+                format!("kind {k}"),
+            )?,
+        }
+        Ok(())
+    }
+
+    /// Close the open chunk if it is old enough; call often.
+    pub fn tick(&mut self) -> Result<(), RecordError> {
+        Ok(self.log.tick()?)
+    }
+
+    pub fn stats(&self) -> &RecorderStats {
+        &self.stats
+    }
+
+    /// Write the recorder's own metadata and the summary; close the file.
+    pub fn finish(mut self) -> Result<RecorderStats, RecordError> {
+        self.stats.plant = self.plant_seq.stats;
+        self.stats.controller = self.controller_seq.stats;
+        self.stats.wall_s = self.started.elapsed().as_secs_f64();
+        self.stats.cpu_s = process_cpu_s() - self.cpu0;
+        let tick = self.last_tick;
+        if !self.stats.complete {
+            let why = if self.stats.interrupted {
+                "interrupted"
+            } else {
+                "plant lost"
+            };
+            self.event(
+                tick,
+                "recorder",
+                "incomplete",
+                format!("recording ended without the final state ({why})"),
+            )?;
+        }
+        self.stats.messages = self.log.counts().total;
+        let json = serde_json::to_value(&self.stats).unwrap_or_default();
+        let mut m = BTreeMap::new();
+        if let serde_json::Value::Object(obj) = json {
+            for (k, v) in obj {
+                m.insert(k, v.to_string());
+            }
+        }
+        self.log.metadata("torqueloop.recorder", m)?;
+        self.log.finish()?;
+        Ok(self.stats)
+    }
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// The robot file and, for a robot TOML that names a URDF, that URDF.
+fn robot_files(robot: &Path) -> Vec<PathBuf> {
+    let mut out = vec![robot.to_path_buf()];
+    if robot.extension().and_then(|e| e.to_str()) == Some("toml") {
+        if let Ok(text) = std::fs::read_to_string(robot) {
+            if let Ok(v) = text.parse::<toml::Table>() {
+                if let Some(u) = v.get("urdf").and_then(|u| u.as_str()) {
+                    let p = robot.parent().unwrap_or(Path::new(".")).join(u);
+                    out.push(p);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Model summary and fingerprint for the metadata.
+pub fn model_metadata(m: &Model) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    out.insert("name".into(), m.name.clone());
+    out.insert("dof".into(), m.dof().to_string());
+    out.insert("fingerprint".into(), format!("{:016x}", m.fingerprint()));
+    out.insert("total_mass_kg".into(), m.total_mass().to_string());
+    out.insert(
+        "joints".into(),
+        m.joints
+            .iter()
+            .map(|j| j.name.as_str())
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    out.insert("ee_frame".into(), m.frames[m.ee_frame].name.clone());
+    out.insert(
+        "gravity".into(),
+        format!("{} {} {}", m.gravity.x, m.gravity.y, m.gravity.z),
+    );
+    out
+}
+
+/// The `torqueloop record` process: subscribes to `exp`'s log services and
+/// writes `out` until the run is over. `ready` is called once the
+/// subscribers exist (the launcher starts the loops then).
+pub fn run_recorder(
+    exp: &Experiment,
+    out: &Path,
+    ready: impl FnOnce(),
+) -> Result<RecorderStats, RecordError> {
+    let sub = TelemetrySubscriber::create(&exp.name, "recorder")?;
+    crate::ipc::install_termination_handler().map_err(|e| IpcError::Setup {
+        what: "signal handler".into(),
+        cause: format!("{e:?}"),
+    })?;
+    let mut rec = Recorder::create(exp, out)?;
+    ready();
+    let start = Instant::now();
+    let mut last_data = Instant::now();
+    let mut seen_publisher = false;
+    let mut final_at: Option<Instant> = None;
+    let mut error: Option<RecordError> = None;
+    loop {
+        let n = sub.drain(|item| {
+            if error.is_some() {
+                return;
+            }
+            let r = match item {
+                Received::Plant(b) => {
+                    let epoch = PlantRecord::epoch(b);
+                    PlantRecord::records(b)
+                        .iter()
+                        .try_for_each(|r| rec.plant(epoch, r))
+                }
+                Received::Controller(b) => {
+                    let epoch = ControllerRecord::epoch(b);
+                    ControllerRecord::records(b)
+                        .iter()
+                        .try_for_each(|r| rec.controller(epoch, r))
+                }
+                Received::Report(m) => rec.report(m),
+            };
+            if let Err(e) = r {
+                error = Some(e);
+            }
+        })?;
+        if let Some(e) = error {
+            return Err(e);
+        }
+        rec.tick()?;
+        let (plant_pubs, controller_pubs) = sub.publishers();
+        seen_publisher |= plant_pubs > 0;
+        if n > 0 {
+            last_data = Instant::now();
+        }
+        if rec.stats.complete && final_at.is_none() {
+            final_at = Some(Instant::now());
+        }
+        if let Some(t) = final_at {
+            // Done once both loops have flushed and left (their publishers
+            // disappear), or after the linger time.
+            if (plant_pubs == 0 && controller_pubs == 0 && n == 0) || t.elapsed() > RECORDER_LINGER
+            {
+                break;
+            }
+        } else if crate::ipc::termination_requested() {
+            // Take what is already in the buffers, then stop.
+            rec.stats.interrupted = true;
+            std::thread::sleep(Duration::from_millis(20));
+            let _ = sub.drain(|item| {
+                let _ = match item {
+                    Received::Plant(b) => PlantRecord::records(b)
+                        .iter()
+                        .try_for_each(|r| rec.plant(PlantRecord::epoch(b), r)),
+                    Received::Controller(b) => ControllerRecord::records(b)
+                        .iter()
+                        .try_for_each(|r| rec.controller(ControllerRecord::epoch(b), r)),
+                    Received::Report(m) => rec.report(m),
+                };
+            });
+            break;
+        } else if seen_publisher && plant_pubs == 0 && last_data.elapsed() > RECORDER_SILENCE {
+            rec.stats.plant_lost = true;
+            break;
+        } else if !seen_publisher && start.elapsed() > RECORDER_STARTUP_TIMEOUT {
+            rec.stats.plant_lost = true;
+            break;
+        }
+        if n == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    rec.finish()
+}
+
+/// Runs `exp` as an in-process lockstep loop (plant and controller chained
+/// in this thread, the semantics of a lockstep run over IPC) and records it
+/// to `out` through the same [`Recorder`]. Timestamps are real, the values
+/// bit-reproducible.
+pub fn record_lockstep_in_process(
+    exp: &Experiment,
+    out: &Path,
+    skip_transient: f64,
+) -> Result<(Summary, RecorderStats), RecordError> {
+    let mut plant = PlantCore::new(exp, skip_transient);
+    let mut ctrl = ControllerCore::new(exp.build_controller()?);
+    let mut rec = Recorder::create(exp, out)?;
+    let (pe, ce) = (1, 1);
+    let mut state = *plant.state();
+    state.t_pub_ns = now_ns();
+    rec.plant(
+        pe,
+        &PlantRecord {
+            state,
+            ..PlantRecord::zeroed()
+        },
+    )?;
+    // Like the controller process, answer every state including the final
+    // one (whose command is never applied).
+    for k in 0..=exp.ticks {
+        let t_rx = now_ns();
+        let mut cmd = *ctrl.answer(&state, t_rx);
+        cmd.t_sent_ns = now_ns();
+        rec.controller(
+            ce,
+            &ControllerRecord {
+                log_seq: k,
+                cmd,
+                t_state_pub_ns: state.t_pub_ns,
+                t_done_ns: cmd.t_sent_ns,
+                manipulability: ctrl.output().manipulability,
+                state_flags: state.flags,
+                reserved: 0,
+            },
+        )?;
+        if k == exp.ticks {
+            break;
+        }
+        let woke = now_ns();
+        plant.tick(Some(&cmd), 0);
+        if k + 1 == exp.ticks {
+            plant.mark_final();
+        }
+        let mut next = *plant.state();
+        next.t_pub_ns = now_ns();
+        let missed = plant.last_missed();
+        rec.plant(
+            pe,
+            &PlantRecord {
+                state: next,
+                t_scheduled_ns: t_rx,
+                t_woke_ns: woke,
+                t_done_ns: next.t_pub_ns,
+                round_trip_ns: if missed {
+                    NO_COMMAND
+                } else {
+                    cmd.t_sent_ns - state.t_pub_ns
+                },
+                answered_seq: if missed { NO_COMMAND } else { cmd.answers_seq },
+                missed: missed as u32,
+                events: 0,
+            },
+        )?;
+        rec.tick()?;
+        state = next;
+    }
+    let summary = plant.summary();
+    let stats = rec.finish()?;
+    Ok((summary, stats))
+}
