@@ -82,6 +82,10 @@ pub struct RunArgs {
     /// Do not start the recorder (no MCAP log, no .hgrm files).
     #[arg(long)]
     pub no_record: bool,
+    /// Write each child's end-of-run numbers as JSON into this directory
+    /// (`plant.json`, `controller.json`, `recorder.json`).
+    #[arg(long)]
+    pub json_dir: Option<PathBuf>,
 }
 
 /// `torqueloop plant --config EXP.toml` / `torqueloop controller --config EXP.toml`.
@@ -178,10 +182,42 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     }
     print_telemetry("plant", &out.telemetry);
     if let Some(path) = &args.summary_json {
-        let text = serde_json::to_string_pretty(s)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        let v = serde_json::json!({
+            "summary": s,
+            "interrupted": out.interrupted,
+            "overruns": out.overruns,
+            "realtime": out.rt,
+            "histograms": histogram_json(&out.histograms),
+            "telemetry": telemetry_json(&out.telemetry),
+            "cpu_s": crate::rt::clock::process_cpu_s(),
+        });
+        write_json(path, &v)?;
     }
     Ok(())
+}
+
+fn histogram_json(h: &[(&'static str, crate::rt::LatencyStats)]) -> serde_json::Value {
+    serde_json::Value::Object(
+        h.iter()
+            .map(|(n, s)| (n.to_string(), serde_json::to_value(s).unwrap_or_default()))
+            .collect(),
+    )
+}
+
+fn telemetry_json(t: &ForwarderStats) -> serde_json::Value {
+    serde_json::json!({
+        "records_sent": t.records_sent,
+        "batches_sent": t.batches_sent,
+        "ring_dropped": t.ring_dropped,
+        "records_undelivered": t.records_undelivered,
+        "reports_sent": t.reports_sent,
+        "acknowledged": t.acknowledged,
+    })
+}
+
+fn write_json(path: &Path, v: &serde_json::Value) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(v)?;
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 fn print_telemetry(who: &str, t: &ForwarderStats) {
@@ -215,6 +251,17 @@ pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     );
     print_histograms("controller", &out.histograms);
     print_telemetry("controller", &out.telemetry);
+    if let Some(path) = &args.summary_json {
+        let v = serde_json::json!({
+            "ticks": out.ticks,
+            "interrupted": out.interrupted,
+            "realtime": out.rt,
+            "histograms": histogram_json(&out.histograms),
+            "telemetry": telemetry_json(&out.telemetry),
+            "cpu_s": crate::rt::clock::process_cpu_s(),
+        });
+        write_json(path, &v)?;
+    }
     Ok(())
 }
 
@@ -226,6 +273,9 @@ pub struct RecordArgs {
     pub config: PathBuf,
     #[command(flatten)]
     pub overrides: OverrideArgs,
+    /// Also write the recorder's statistics as JSON to this file.
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
 }
 
 /// The log file of an experiment: `--out`, else the file's `out`, else
@@ -264,6 +314,9 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
         100.0 * stats.cpu_s / stats.wall_s.max(1e-9),
         stats.hgrm_files.len()
     );
+    if let Some(path) = &args.summary_json {
+        write_json(path, &serde_json::to_value(&stats)?)?;
+    }
     if stats.dropped() > 0 {
         eprintln!(
             "record: warning: {} records were lost on the way (gaps in their sequence numbers); see the log's /events",
@@ -331,15 +384,31 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             let _ = c.kill();
         }
     };
-    let mut loop_extra: Vec<&str> = Vec::new();
+    if let Some(d) = &args.json_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let json_args = |role: &str| -> Vec<String> {
+        args.json_dir.as_ref().map_or_else(Vec::new, |d| {
+            vec![
+                "--summary-json".into(),
+                d.join(format!("{role}.json")).display().to_string(),
+            ]
+        })
+    };
     if let Some(out) = &log {
         let mut over = args.overrides.clone();
         over.out = Some(out.clone());
-        children.push(("recorder", spawn("record", &path, &over, &[])?));
-        loop_extra.push("--wait-recorder");
+        let extra = json_args("recorder");
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        children.push(("recorder", spawn("record", &path, &over, &extra)?));
     }
     for role in ["plant", "controller"] {
-        match spawn(role, &path, &args.overrides, &loop_extra) {
+        let mut extra = json_args(role);
+        if log.is_some() {
+            extra.push("--wait-recorder".into());
+        }
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        match spawn(role, &path, &args.overrides, &extra) {
             Ok(c) => children.push((role, c)),
             Err(e) => {
                 kill_all(&mut children);

@@ -166,19 +166,6 @@ pub fn machine_metadata() -> BTreeMap<String, String> {
     m
 }
 
-fn process_cpu_s() -> f64 {
-    let mut ru = std::mem::MaybeUninit::<libc::rusage>::zeroed();
-    // SAFETY: getrusage fills the struct we own.
-    let ok = unsafe { libc::getrusage(libc::RUSAGE_SELF, ru.as_mut_ptr()) } == 0;
-    if !ok {
-        return 0.0;
-    }
-    // SAFETY: initialised by the successful call above.
-    let ru = unsafe { ru.assume_init() };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(ru.ru_utime) + tv(ru.ru_stime)
-}
-
 /// Turns telemetry into an MCAP file.
 pub struct Recorder {
     log: McapLog<BufWriter<File>>,
@@ -303,7 +290,7 @@ impl Recorder {
                 ..RecorderStats::default()
             },
             started: Instant::now(),
-            cpu0: process_cpu_s(),
+            cpu0: crate::rt::clock::process_cpu_s(),
         })
     }
 
@@ -514,7 +501,7 @@ impl Recorder {
         self.stats.plant = self.plant_seq.stats;
         self.stats.controller = self.controller_seq.stats;
         self.stats.wall_s = self.started.elapsed().as_secs_f64();
-        self.stats.cpu_s = process_cpu_s() - self.cpu0;
+        self.stats.cpu_s = crate::rt::clock::process_cpu_s() - self.cpu0;
         let tick = self.last_tick;
         if !self.stats.complete {
             let why = if self.stats.interrupted {
