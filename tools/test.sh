@@ -1,6 +1,17 @@
 #!/usr/bin/env bash
 # The project's test command (README "Tests"): builds and runs every test
-# (unit, integration, multi-process) and runs each benchmark once as a test.
+# (unit, integration, multi-process), runs each benchmark once as a test,
+# then reads a freshly recorded log with the standard Python MCAP/ROS 2
+# readers (tools/mcap_counts.py, which installs them into its own venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --locked --all-targets
+if command -v python3 >/dev/null; then
+    log="$(mktemp -d)/python-check.mcap"
+    cargo run --locked --quiet -- run configs/planar2r_quintic_computed_torque.toml \
+        --clock lockstep --duration 0.5 --out "$log" >/dev/null
+    python3 tools/mcap_counts.py "$log"
+    rm -rf "$(dirname "$log")"
+else
+    echo "python3 not found: skipping the Python MCAP reader check"
+fi
