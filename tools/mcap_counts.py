@@ -44,6 +44,9 @@ def main():
     ap.add_argument("log", help="an MCAP file written by torqueloop")
     ap.add_argument("--no-venv", action="store_true", help="use the current interpreter's packages")
     args = ap.parse_args()
+    if not os.path.isfile(args.log):
+        print(f"{args.log}: no such file", file=sys.stderr)
+        return 2
     if not args.no_venv:
         ensure_venv()
 
