@@ -34,17 +34,29 @@
 //! type = "circle"
 //! radius = 0.1
 //! duration = 4.0
+//!
+//! [safety]                        # the plant's watchdog; every key optional
+//! watchdog_ticks = 3              # consecutive missed commands before safe mode (≥ 1)
+//! reaction = "damp"               # safe mode: "damp" | "hold" | "zero"
+//! damping = 5.0                   # D of "damp"/"hold" [N·m·s/rad], one or one per joint
+//! resume = "auto"                 # "auto": leave safe mode on good commands | "never"
+//! resume_ticks = 10               # consecutive good commands before resuming (≥ 1)
+//! velocity_limit_trigger = true   # a joint above its model velocity limit → safe mode
 //! ```
+//!
+//! Every error names the file, the line (where the key is in the file)
+//! and the dotted key, and says what was expected. Values given on the
+//! command line ([`Overrides`]) are named by their flag instead.
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Vector3};
-use serde::Deserialize;
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use serde::{Deserialize, Deserializer};
 use thiserror::Error;
 
 use crate::control::{ControlError, Controller, ControllerConfig, Reference, build_controller};
 use crate::dynamics::{self, Data};
-use crate::model::{Body, Model, ModelError};
+use crate::model::{Body, Model, ModelError, fmt_num as num};
 use crate::sim::{Integrator, PlantFriction, PlantLimits, PlantOptions};
 use crate::trajectory::{CartesianTrajectoryConfig, JointTrajectoryConfig, TrajectoryError};
 
@@ -105,6 +117,8 @@ struct RawFile {
     #[serde(default)]
     controller_model: ControllerModelSection,
     trajectory: RawTrajectory,
+    #[serde(default)]
+    safety: RawSafety,
 }
 
 #[derive(Debug, Deserialize)]
@@ -222,6 +236,176 @@ impl ControllerModelSection {
     }
 }
 
+/// What the plant does in safe mode (see [`Safety`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reaction {
+    /// Joint damping only: `τ = −D q̇` (the arm brakes and sinks slowly
+    /// under gravity; passive, so stable whatever the model error).
+    #[default]
+    Damp,
+    /// Damping plus gravity compensation from the plant's own model,
+    /// `τ = g(q) − D q̇`: the arm holds its pose.
+    Hold,
+    /// No torque at all (the arm falls freely; for tests and simulations).
+    Zero,
+}
+
+/// Whether the plant leaves safe mode by itself.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Resume {
+    /// After [`Safety::resume_ticks`] consecutive good, on-time commands.
+    #[default]
+    Auto,
+    /// Safe mode lasts until the end of the run.
+    Never,
+}
+
+/// `[safety]`, validated: the plant's watchdog and safe mode.
+///
+/// The plant enters safe mode after `watchdog_ticks` consecutive ticks
+/// without a command answering the previous state, on a non-finite
+/// command, and (with `velocity_limit_trigger`) when a joint moves faster
+/// than its model velocity limit. In safe mode it applies `reaction`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Safety {
+    /// Consecutive missed commands before safe mode (≥ 1).
+    pub watchdog_ticks: u32,
+    pub reaction: Reaction,
+    /// `D` of [`Reaction::Damp`] and [`Reaction::Hold`], one entry per
+    /// joint, finite and ≥ 0
+    /// [N·m·s/rad for revolute, N·s/m for prismatic joints]. Default (see
+    /// [`default_damping`]): `D = diag(M(q0)) / 0.1 s`, reduced if needed
+    /// so that one plant tick removes at most half of any mode's velocity.
+    pub damping: Vec<f64>,
+    pub resume: Resume,
+    /// Consecutive good commands before [`Resume::Auto`] resumes (≥ 1).
+    pub resume_ticks: u32,
+    /// A joint faster than its model velocity limit triggers safe mode.
+    pub velocity_limit_trigger: bool,
+}
+
+/// Time constant of the default safe-mode damping [s]: joint velocities
+/// decay like `exp(−t / 0.1 s)` about `q0` (a 1 rad/s joint stops within
+/// about 0.3 s).
+pub const DEFAULT_DAMPING_TIME_CONSTANT: f64 = 0.1;
+
+/// Largest `h·λmax(M(q0)⁻¹ D)` the default damping is allowed (a 4×
+/// margin to [`DAMPING_STABILITY_LIMIT`]).
+pub const DEFAULT_DAMPING_MAX_STEP: f64 = 0.5;
+
+/// Stability limit of damping applied once per plant tick of length `h`
+/// (zero-order hold): `q̇⁺ = (I − h M⁻¹ D) q̇` diverges once an eigenvalue
+/// of `h M⁻¹ D` exceeds 2. Configured damping above it at `q0` is rejected.
+pub const DAMPING_STABILITY_LIMIT: f64 = 2.0;
+
+/// The default safe-mode damping of `model` at `q0` for plant period `h`
+/// [s]: `D_i = M_ii(q0) / τ` with [`DEFAULT_DAMPING_TIME_CONSTANT`], scaled
+/// down when `h·λmax(M(q0)⁻¹ D)` would exceed [`DEFAULT_DAMPING_MAX_STEP`]
+/// (slow rates, strongly coupled joints). Joints without inertia get 0.
+pub fn default_damping(model: &Model, q0: &[f64], h: f64) -> Vec<f64> {
+    let m = mass_matrix(model, q0);
+    let mut d: Vec<f64> = (0..model.dof())
+        .map(|i| {
+            let mii = m[(i, i)];
+            if mii.is_finite() && mii > 0.0 {
+                mii / DEFAULT_DAMPING_TIME_CONSTANT
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    if let Some(step) = damping_step(&m, &d, h)
+        && step > DEFAULT_DAMPING_MAX_STEP
+    {
+        let k = DEFAULT_DAMPING_MAX_STEP / step;
+        d.iter_mut().for_each(|x| *x *= k);
+    }
+    d
+}
+
+fn mass_matrix(model: &Model, q0: &[f64]) -> DMatrix<f64> {
+    let mut data = Data::new(model);
+    dynamics::crba(model, &mut data, q0).clone()
+}
+
+/// `h·λmax(M⁻¹ D)` for diagonal `D` (the largest velocity fraction one tick
+/// of damping removes), `None` when `M` is not positive definite.
+fn damping_step(m: &DMatrix<f64>, d: &[f64], h: f64) -> Option<f64> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let l = m.clone().cholesky()?.unpack();
+    // eigenvalues of M⁻¹ D = those of L⁻¹ D L⁻ᵀ (symmetric)
+    let dm = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(d));
+    let x = l.solve_lower_triangular(&dm)?;
+    let a = l.solve_lower_triangular(&x.transpose())?;
+    let a = (&a + a.transpose()) * 0.5;
+    let max = a
+        .symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
+    max.is_finite().then_some(max * h)
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawSafety {
+    watchdog_ticks: u32,
+    reaction: Reaction,
+    #[serde(deserialize_with = "number_or_list")]
+    damping: Option<Vec<f64>>,
+    resume: Resume,
+    resume_ticks: u32,
+    velocity_limit_trigger: bool,
+}
+
+impl Default for RawSafety {
+    fn default() -> Self {
+        Self {
+            watchdog_ticks: 3,
+            reaction: Reaction::Damp,
+            damping: None,
+            resume: Resume::Auto,
+            resume_ticks: 10,
+            velocity_limit_trigger: true,
+        }
+    }
+}
+
+/// `x = 5.0` or `x = [5.0, 2.0]`, with an error that says so.
+fn number_or_list<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
+    struct V;
+    impl<'de> serde::de::Visitor<'de> for V {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a number or an array of numbers, one per joint")
+        }
+        fn visit_f64<E>(self, v: f64) -> Result<Self::Value, E> {
+            Ok(vec![v])
+        }
+        fn visit_i64<E>(self, v: i64) -> Result<Self::Value, E> {
+            Ok(vec![v as f64])
+        }
+        fn visit_u64<E>(self, v: u64) -> Result<Self::Value, E> {
+            Ok(vec![v as f64])
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(
+            self,
+            mut s: A,
+        ) -> Result<Self::Value, A::Error> {
+            let mut out = Vec::new();
+            while let Some(x) = s.next_element::<f64>()? {
+                out.push(x);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_any(V).map(Some)
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTrajectory {
@@ -275,12 +459,14 @@ pub struct Experiment {
     pub controller_model_section: ControllerModelSection,
     pub trajectory: TrajectorySection,
     pub out: Option<PathBuf>,
+    /// `[safety]`: the plant's watchdog and safe mode.
+    pub safety: Safety,
 }
 
 impl Experiment {
     /// Reads, parses and validates an experiment file.
     pub fn load(path: &Path, overrides: &Overrides) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = crate::model::read_text(path).map_err(|source| ConfigError::Io {
             path: path.display().to_string(),
             source,
         })?;
@@ -299,17 +485,27 @@ impl Experiment {
             message,
         };
         let err = |keys: &[&str], message: String| at(keys, &keys.join("."), message);
+        // A value from the command line: named by its flag, no line.
+        let flag = |flag: &str, keys: &[&str], message: String| ConfigError::Invalid {
+            path: shown.clone(),
+            line: None,
+            key: format!("{flag} (replacing {})", keys.join(".")),
+            message,
+        };
         let raw: RawFile = toml::from_str(text).map_err(|e| {
-            let line = e.span().map(|s| crate::model::line_at(text, s.start));
+            let (line, key, message) = crate::model::toml_error_location(text, &e);
             ConfigError::Invalid {
                 path: shown.clone(),
                 line,
-                key: "toml".into(),
-                message: e.message().trim_end().to_string(),
+                key,
+                message,
             }
         })?;
         let x = raw.experiment;
+        // the name becomes part of the iceoryx2 service names
+        let max_name = crate::ipc::services::MAX_EXPERIMENT_NAME_LEN;
         if x.name.is_empty()
+            || x.name.len() > max_name
             || !x
                 .name
                 .chars()
@@ -318,27 +514,49 @@ impl Experiment {
             return Err(err(
                 &["experiment", "name"],
                 format!(
-                    "{:?} must be non-empty ASCII letters, digits, '_' or '-'",
+                    "{:?} must be 1 to {max_name} ASCII letters, digits, '_' or '-'",
                     x.name
                 ),
             ));
         }
         let rate_hz = overrides.rate_hz.unwrap_or(x.rate_hz);
         if !(rate_hz.is_finite() && rate_hz >= 1.0 && rate_hz <= MAX_RATE_HZ) {
-            return Err(err(
-                &["experiment", "rate_hz"],
-                format!("{rate_hz} Hz is outside the supported range 1 … {MAX_RATE_HZ} Hz"),
-            ));
+            let keys = ["experiment", "rate_hz"];
+            let message = format!(
+                "{} Hz is outside the supported range 1 … {MAX_RATE_HZ} Hz",
+                num(rate_hz)
+            );
+            return Err(match overrides.rate_hz {
+                Some(_) => flag("--rate", &keys, message),
+                None => err(&keys, message),
+            });
         }
         let duration = overrides.duration.unwrap_or(x.duration);
         if !(duration.is_finite() && duration > 0.0) {
-            return Err(err(
-                &["experiment", "duration"],
-                format!("must be a positive number of seconds, not {duration}"),
-            ));
+            let keys = ["experiment", "duration"];
+            let message = format!(
+                "must be a positive number of seconds, not {}",
+                num(duration)
+            );
+            return Err(match overrides.duration {
+                Some(_) => flag("--duration", &keys, message),
+                None => err(&keys, message),
+            });
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let robot_path = base.join(&x.robot);
+        if !matches!(
+            robot_path.extension().and_then(|e| e.to_str()),
+            Some("urdf" | "toml")
+        ) {
+            return Err(err(
+                &["experiment", "robot"],
+                format!(
+                    "{}: expected a .urdf or .toml robot file",
+                    robot_path.display()
+                ),
+            ));
+        }
         let robot = crate::model::robot_file::load_model(&robot_path).map_err(|e| match e {
             ModelError::Io { source, .. } => err(
                 &["experiment", "robot"],
@@ -371,29 +589,31 @@ impl Experiment {
                 return Err(err(
                     &["experiment", "q0"],
                     format!(
-                        "q0[{i}] = {v} is outside the limits [{}, {}] of joint {}",
-                        j.limits.lower, j.limits.upper, j.name
+                        "q0[{i}] = {} is outside the limits [{}, {}] of joint {}",
+                        num(*v),
+                        j.limits.lower,
+                        j.limits.upper,
+                        j.name
                     ),
                 ));
             }
         }
-        let cores = std::thread::available_parallelism()
-            .map(|c| c.get())
-            .unwrap_or(1);
+        let cores = usable_cores();
         for (key, core) in [
             ("plant_core", raw.realtime.plant_core),
             ("controller_core", raw.realtime.controller_core),
         ] {
-            if let Some(c) = core {
-                if c >= cores {
-                    return Err(err(
-                        &["realtime", key],
-                        format!(
-                            "core {c} does not exist: this machine has cores 0 … {}",
-                            cores - 1
-                        ),
-                    ));
-                }
+            if let Some(c) = core
+                && !cores.contains(&c)
+            {
+                return Err(err(
+                    &["realtime", key],
+                    format!(
+                        "core {c} does not exist or is not available to this process: \
+                         expected one of the cores {}",
+                        core_list(&cores)
+                    ),
+                ));
             }
         }
         if !(1..=99).contains(&raw.realtime.priority) {
@@ -461,8 +681,8 @@ impl Experiment {
         }
         let mut plant_model = robot.clone();
         if let Some(p) = &rp.payload {
-            plant_model =
-                attach_payload(plant_model, p).map_err(|m| err(&["plant", "payload"], m))?;
+            plant_model = attach_payload(plant_model, p)
+                .map_err(|(f, m)| err(&["plant", "payload", f], m))?;
         }
         let cm = raw.controller_model;
         if !(cm.mass_scale.is_finite() && cm.mass_scale > 0.0) {
@@ -479,11 +699,27 @@ impl Experiment {
                 ..p.clone()
             };
             controller_model = attach_payload(controller_model, &scaled)
-                .map_err(|m| err(&["plant", "payload"], m))?;
+                .map_err(|(f, m)| err(&["plant", "payload", f], m))?;
         }
         if !cm.friction {
             controller_model = controller_model.without_friction();
         }
+        // The plant integrates with ABA (needs M(q) positive definite), both
+        // sides evaluate gravity: absurd but finite numbers (a 1e308 kg
+        // payload, mass_scale = 1e300) overflow there into inf and NaN.
+        let plant_key: &[&str] = match rp.payload {
+            Some(_) => &["plant", "payload"],
+            None => &["experiment", "robot"],
+        };
+        check_dynamics(&plant_model, &q0, true)
+            .map_err(|m| err(plant_key, format!("the plant's model {m}")))?;
+        let controller_key: &[&str] = match (cm.mass_scale != 1.0, rp.payload.is_some()) {
+            (true, _) => &["controller_model", "mass_scale"],
+            (false, true) => &["plant", "payload"],
+            (false, false) => &["experiment", "robot"],
+        };
+        check_dynamics(&controller_model, &q0, false)
+            .map_err(|m| err(controller_key, format!("the controller's model {m}")))?;
         let trajectory = match (raw.trajectory.joint, raw.trajectory.cartesian) {
             (Some(j), None) => TrajectorySection::Joint(j),
             (None, Some(c)) => TrajectorySection::Cartesian(c),
@@ -496,7 +732,20 @@ impl Experiment {
         };
         let period_ns = (1e9 / rate_hz).round() as u64;
         let ticks = (duration * rate_hz).round().max(1.0) as u64;
-        let out = overrides.out.clone().or(x.out.map(|o| base.join(o)));
+        let out = match (&overrides.out, x.out) {
+            (Some(o), _) => {
+                check_output(o).map_err(|m| flag("--out", &["experiment", "out"], m))?;
+                Some(o.clone())
+            }
+            (None, Some(o)) => {
+                let o = base.join(o);
+                check_output(&o).map_err(|m| err(&["experiment", "out"], m))?;
+                Some(o)
+            }
+            (None, None) => None,
+        };
+        let safety = validate_safety(raw.safety, &plant_model, &q0, 1.0 / rate_hz)
+            .map_err(|(key, m)| err(&["safety", key], m))?;
         let exp = Experiment {
             path: path.to_path_buf(),
             text: text.to_string(),
@@ -517,6 +766,7 @@ impl Experiment {
             controller_model_section: cm,
             trajectory,
             out,
+            safety,
         };
         // Build the reference and the controller once now, so that every
         // mistake in them is reported at load time with its key.
@@ -528,7 +778,14 @@ impl Experiment {
                     TrajectorySection::Joint(_) => "joint",
                     TrajectorySection::Cartesian(_) => "cartesian",
                 };
-                at(&["trajectory", section], "trajectory", t.to_string())
+                // the key the error is about, when the file has it
+                let field = trajectory_field(&t);
+                let keys = ["trajectory", section, field];
+                let keys = match key_found(text, &keys) {
+                    true => &keys[..],
+                    false => &keys[..2],
+                };
+                at(keys, &keys.join("."), t.to_string())
             }
             BuildError::Control(c) => {
                 let field = match &c {
@@ -594,12 +851,238 @@ pub enum BuildError {
     Control(ControlError),
 }
 
-fn attach_payload(model: Model, p: &PayloadSection) -> Result<Model, String> {
+/// `M(q0)` and the gravity torques of `model` are finite and, with
+/// `invertible`, `M(q0)` is positive definite; the error completes "the
+/// plant's model …".
+fn check_dynamics(model: &Model, q0: &[f64], invertible: bool) -> Result<(), String> {
+    let mut data = Data::new(model);
+    let m = dynamics::crba(model, &mut data, q0).clone();
+    if !m.iter().all(|v| v.is_finite()) {
+        return Err(
+            "has a mass matrix at q0 that is not finite (masses or lengths too large)".into(),
+        );
+    }
+    if invertible && m.clone().cholesky().is_none() {
+        return Err(
+            "has a mass matrix at q0 that is not positive definite: some joint moves no mass or \
+             inertia about its axis, so the forward dynamics cannot be integrated"
+                .into(),
+        );
+    }
+    let g = dynamics::gravity(model, &mut data, q0);
+    if !g.iter().all(|v| v.is_finite()) {
+        return Err("has gravity torques at q0 that are not finite (masses too large)".into());
+    }
+    Ok(())
+}
+
+/// The `[trajectory.*]` key a trajectory error is about (leading
+/// identifier of its `what`, e.g. `q` of `q[1]`), or `""`.
+fn trajectory_field(e: &TrajectoryError) -> &str {
+    let what = match e {
+        TrajectoryError::NonFinite { what, .. } | TrajectoryError::DofMismatch { what, .. } => {
+            what.as_str()
+        }
+        TrajectoryError::CountMismatch { what, .. } | TrajectoryError::Invalid { what, .. } => what,
+        TrajectoryError::NonIncreasingTimes { .. } => "times",
+        TrajectoryError::TooFewWaypoints(_) => "waypoints",
+        TrajectoryError::NonPositiveDuration(_) => "duration",
+        TrajectoryError::NonPositiveRadius(_) => "radius",
+        TrajectoryError::ZeroNormal => "normal",
+    };
+    let end = what
+        .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .unwrap_or(what.len());
+    &what[..end]
+}
+
+/// Validates `[safety]` against the plant's model at `q0` and period `h`;
+/// errors: (key in `[safety]`, message).
+fn validate_safety(
+    raw: RawSafety,
+    model: &Model,
+    q0: &[f64],
+    h: f64,
+) -> Result<Safety, (&'static str, String)> {
+    if raw.watchdog_ticks == 0 {
+        return Err((
+            "watchdog_ticks",
+            "must be an integer ≥ 1 (consecutive missed commands before safe mode)".into(),
+        ));
+    }
+    if raw.resume_ticks == 0 {
+        return Err((
+            "resume_ticks",
+            "must be an integer ≥ 1 (consecutive good commands before resuming)".into(),
+        ));
+    }
+    let n = model.dof();
+    let damping = match raw.damping {
+        None => default_damping(model, q0, h),
+        Some(d) => {
+            let d = match d.len() {
+                1 => vec![d[0]; n],
+                k if k == n => d,
+                k => {
+                    return Err((
+                        "damping",
+                        format!(
+                            "has {k} entries, the robot has {n} joints: give one number for \
+                             every joint or one per joint"
+                        ),
+                    ));
+                }
+            };
+            if let Some(i) = d.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err((
+                    "damping",
+                    format!(
+                        "entry {i} is {}: damping must be a finite number ≥ 0 [N·m·s/rad]",
+                        num(d[i])
+                    ),
+                ));
+            }
+            let m = mass_matrix(model, q0);
+            if let Some(step) = damping_step(&m, &d, h)
+                && step >= DAMPING_STABILITY_LIMIT
+            {
+                return Err((
+                    "damping",
+                    format!(
+                        "is too high for the plant period {h:e} s: h·λmax(M(q0)⁻¹·D) = \
+                         {} ≥ {DAMPING_STABILITY_LIMIT}, the damped plant would be unstable; \
+                         lower the damping or raise experiment.rate_hz (the default, without \
+                         `damping`, is {:.3?})",
+                        num(step),
+                        default_damping(model, q0, h)
+                    ),
+                ));
+            }
+            d
+        }
+    };
+    Ok(Safety {
+        watchdog_ticks: raw.watchdog_ticks,
+        reaction: raw.reaction,
+        damping,
+        resume: raw.resume,
+        resume_ticks: raw.resume_ticks,
+        velocity_limit_trigger: raw.velocity_limit_trigger,
+    })
+}
+
+/// Cores this process may run on (its affinity mask), else
+/// `0 .. available_parallelism`.
+fn usable_cores() -> Vec<usize> {
+    // SAFETY: sched_getaffinity writes at most size_of::<cpu_set_t>() bytes
+    // into the zeroed set; CPU_ISSET reads it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0 {
+            let cores: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect();
+            if !cores.is_empty() {
+                return cores;
+            }
+        }
+    }
+    let n = std::thread::available_parallelism().map_or(1, |c| c.get());
+    (0..n).collect()
+}
+
+/// `0 … 3` for a contiguous range, else `0, 2, 5`.
+fn core_list(cores: &[usize]) -> String {
+    match (cores.first(), cores.last()) {
+        (Some(a), Some(b)) if b - a + 1 == cores.len() && cores.len() > 2 => format!("{a} … {b}"),
+        _ => cores
+            .iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+    }
+}
+
+/// The recorder's output file must be creatable: an existing file must be
+/// a writable regular file; otherwise its nearest existing ancestor must be
+/// a directory in which a file can be created (checked by creating and
+/// removing a probe file; missing directories below it are created by the
+/// recorder).
+fn check_output(path: &Path) -> Result<(), String> {
+    let shown = path.display();
+    if path.as_os_str().is_empty() || path.file_name().is_none() {
+        return Err(format!(
+            "{shown:?} is not a file name: expected the path of an .mcap file"
+        ));
+    }
+    if let Ok(meta) = std::fs::metadata(path) {
+        if !meta.is_file() {
+            return Err(format!(
+                "{shown} exists and is not a regular file: expected the path of an .mcap file"
+            ));
+        }
+        return std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map(|_| ())
+            .map_err(|e| format!("{shown} is not writable: {e}"));
+    }
+    let mut dir = path.parent().unwrap_or(Path::new("."));
+    if dir.as_os_str().is_empty() {
+        dir = Path::new(".");
+    }
+    let mut existing = dir;
+    while std::fs::symlink_metadata(existing).is_err() {
+        match existing.parent() {
+            Some(p) if !p.as_os_str().is_empty() => existing = p,
+            _ => {
+                existing = Path::new(".");
+                break;
+            }
+        }
+    }
+    match std::fs::metadata(existing) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => {
+            return Err(format!(
+                "cannot create {shown}: {} is not a directory",
+                existing.display()
+            ));
+        }
+        Err(e) => {
+            return Err(format!(
+                "cannot create {shown}: {}: {e}",
+                existing.display()
+            ));
+        }
+    }
+    let probe = existing.join(format!(".torqueloop-probe-{}", std::process::id()));
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(format!(
+            "cannot create {shown}: cannot create a file in {}: {e}",
+            existing.display()
+        )),
+    }
+}
+
+/// The model with the payload attached; errors: (`[plant.payload]` key,
+/// message).
+fn attach_payload(model: Model, p: &PayloadSection) -> Result<Model, (&'static str, String)> {
     let frame = match &p.frame {
         Some(name) => model.frame_index(name).ok_or_else(|| {
-            format!(
-                "unknown frame {name:?}; known frames: {}",
-                frame_names(&model)
+            let known = frame_names(&model);
+            (
+                "frame",
+                format!("unknown frame {name:?}; known frames: {known}"),
             )
         })?,
         None => model.ee_frame,
@@ -611,8 +1094,38 @@ fn attach_payload(model: Model, p: &PayloadSection) -> Result<Model, String> {
             .inertia
             .map_or(Matrix3::zeros(), |i| Matrix3::from_fn(|r, c| i[r][c])),
     };
-    crate::model::check_body("payload", "payload", &body).map_err(|e| e.to_string())?;
-    model.with_payload(frame, &body).map_err(|e| e.to_string())
+    let split = |e: ModelError| match e {
+        ModelError::Invalid { field, message, .. } => {
+            let key = ["mass", "com", "inertia"]
+                .into_iter()
+                .find(|k| *k == field)
+                .unwrap_or("frame");
+            (key, format!("{field} {message}"))
+        }
+        other => ("frame", other.to_string()),
+    };
+    crate::model::check_body("payload", "payload", &body).map_err(split)?;
+    let before = model.bodies.clone();
+    let model = model.with_payload(frame, &body).map_err(split)?;
+    // Lumping squares the COM offset: a far but finite `com` (1e308 m) made
+    // the body's inertia infinite, and the plant integrated NaN.
+    for (k, (b, old)) in model.bodies.iter().zip(&before).enumerate() {
+        if b != old {
+            let joint = &model.joints[k].name;
+            crate::model::check_body_with("payload", joint, b, false).map_err(|e| {
+                (
+                    "com",
+                    format!(
+                        "[{}, {}, {}] m puts the body of joint {joint} out of range: {e}",
+                        num(p.com[0]),
+                        num(p.com[1]),
+                        num(p.com[2])
+                    ),
+                )
+            })?;
+        }
+    }
+    Ok(model)
 }
 
 fn frame_names(model: &Model) -> String {
@@ -628,18 +1141,30 @@ fn frame_names(model: &Model) -> String {
 /// TOML text, or of its deepest existing ancestor; `None` if the text does
 /// not parse or nothing of the path exists.
 pub fn key_line(text: &str, path: &[&str]) -> Option<usize> {
+    key_lookup(text, path).map(|(_, offset)| crate::model::line_at(text, offset))
+}
+
+/// True when the whole key `path` is in the TOML text.
+fn key_found(text: &str, path: &[&str]) -> bool {
+    key_lookup(text, path).is_some_and(|(depth, _)| depth == path.len())
+}
+
+/// How many leading keys of `path` exist, and the offset of the last one.
+fn key_lookup(text: &str, path: &[&str]) -> Option<(usize, usize)> {
     let doc = toml::de::DeTable::parse(text).ok()?;
     let mut table = doc.get_ref();
     let mut found = None;
-    for key in path {
-        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *key)?;
-        found = Some(k.span().start);
+    for (depth, key) in path.iter().enumerate() {
+        let Some((k, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *key) else {
+            break;
+        };
+        found = Some((depth + 1, k.span().start));
         match v.get_ref() {
             toml::de::DeValue::Table(t) => table = t,
             _ => break,
         }
     }
-    found.map(|o| crate::model::line_at(text, o))
+    found
 }
 
 #[cfg(test)]
@@ -747,7 +1272,7 @@ type = "hold"
             (
                 "type = \"hold\"\n",
                 "type = \"hold\"\n[plant.payload]\nmass = 1.0\nframe = \"hand\"\n",
-                15,
+                17,
                 "unknown frame",
             ),
             (
@@ -768,6 +1293,244 @@ type = "hold"
             assert!(e.contains(&want), "{to:?}: {e:?} lacks {want}");
             assert!(e.contains(text), "{to:?}: {e:?} lacks {text:?}");
         }
+    }
+
+    #[test]
+    fn safety_defaults() {
+        let e = load(GOOD).unwrap();
+        let s = &e.safety;
+        assert_eq!(s.watchdog_ticks, 3);
+        assert_eq!(s.reaction, Reaction::Damp);
+        assert_eq!(s.resume, Resume::Auto);
+        assert_eq!(s.resume_ticks, 10);
+        assert!(s.velocity_limit_trigger);
+        let h = e.period();
+        assert_eq!(s.damping, default_damping(&e.plant_model, &e.q0, h));
+        assert_eq!(s.damping.len(), 2);
+        // D = diag(M(q0)) / 0.1 s, stable with margin at 1 kHz
+        let m = mass_matrix(&e.plant_model, &e.q0);
+        for (i, d) in s.damping.iter().enumerate() {
+            assert!((d - m[(i, i)] / DEFAULT_DAMPING_TIME_CONSTANT).abs() < 1e-12);
+        }
+        let step = damping_step(&m, &s.damping, h).unwrap();
+        assert!(step > 0.0 && step <= DEFAULT_DAMPING_MAX_STEP, "{step}");
+        // an empty table is the defaults too
+        let e2 = load(&format!("{GOOD}[safety]\n")).unwrap();
+        assert_eq!(e2.safety, e.safety);
+    }
+
+    #[test]
+    fn default_damping_is_stable_at_slow_rates() {
+        // at 1 Hz, diag(M)/0.1 s would remove 10× the velocity per tick:
+        // the default is scaled down to the 0.5 margin
+        let e = load(GOOD).unwrap();
+        let d = default_damping(&e.plant_model, &e.q0, 1.0);
+        let m = mass_matrix(&e.plant_model, &e.q0);
+        let step = damping_step(&m, &d, 1.0).unwrap();
+        assert!((step - DEFAULT_DAMPING_MAX_STEP).abs() < 1e-9, "{step}");
+    }
+
+    #[test]
+    fn safety_values_are_read() {
+        let text = format!(
+            "{GOOD}[safety]\nwatchdog_ticks = 1\nreaction = \"hold\"\ndamping = [1.0, 2]\n\
+             resume = \"never\"\nresume_ticks = 1\nvelocity_limit_trigger = false\n"
+        );
+        let s = load(&text).unwrap().safety;
+        assert_eq!(
+            s,
+            Safety {
+                watchdog_ticks: 1,
+                reaction: Reaction::Hold,
+                damping: vec![1.0, 2.0],
+                resume: Resume::Never,
+                resume_ticks: 1,
+                velocity_limit_trigger: false,
+            }
+        );
+        let one = load(&format!(
+            "{GOOD}[safety]\nreaction = \"zero\"\ndamping = 4\n"
+        ))
+        .unwrap();
+        assert_eq!(one.safety.damping, vec![4.0, 4.0]);
+        assert_eq!(one.safety.reaction, Reaction::Zero);
+        let zero = load(&format!("{GOOD}[safety]\ndamping = 0.0\n")).unwrap();
+        assert_eq!(zero.safety.damping, vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn bad_safety_values_name_file_line_and_key() {
+        // (line appended after `[safety]`, text the message must contain);
+        // the offending key is on line 17 of the file
+        let cases: &[(&str, &[&str])] = &[
+            ("watchdog_ticks = 0", &["safety.watchdog_ticks", "≥ 1"]),
+            ("watchdog_ticks = -1", &["safety.watchdog_ticks", "u32"]),
+            ("watchdog_ticks = 2.5", &["safety.watchdog_ticks", "u32"]),
+            ("watchdog_ticks = \"3\"", &["safety.watchdog_ticks", "u32"]),
+            (
+                "reaction = \"brake\"",
+                &["safety.reaction", "`damp`, `hold`"],
+            ),
+            ("reaction = 1", &["safety.reaction"]),
+            ("damping = -1.0", &["safety.damping", "finite number ≥ 0"]),
+            (
+                "damping = [1.0, nan]",
+                &["safety.damping", "entry 1 is NaN"],
+            ),
+            ("damping = inf", &["safety.damping", "entry 0 is inf"]),
+            (
+                "damping = [1.0, 2.0, 3.0]",
+                &["safety.damping", "has 3 entries", "2 joints"],
+            ),
+            ("damping = []", &["safety.damping", "has 0 entries"]),
+            (
+                "damping = \"lots\"",
+                &["safety.damping", "a number or an array"],
+            ),
+            ("damping = [1.0, \"x\"]", &["safety.damping"]),
+            ("damping = 1e9", &["safety.damping", "unstable", "rate_hz"]),
+            (
+                "resume = \"sometimes\"",
+                &["safety.resume", "`auto` or `never`"],
+            ),
+            ("resume_ticks = 0", &["safety.resume_ticks", "≥ 1"]),
+            ("resume_ticks = 5000000000", &["safety.resume_ticks"]),
+            (
+                "velocity_limit_trigger = \"yes\"",
+                &["safety.velocity_limit_trigger", "bool"],
+            ),
+            (
+                "watchdog = 3",
+                &["safety.watchdog", "unknown field", "watchdog_ticks"],
+            ),
+        ];
+        for (line, fragments) in cases {
+            let text = format!("{GOOD}\n[safety]\n{line}\n");
+            let e = load(&text)
+                .err()
+                .unwrap_or_else(|| panic!("accepted: {line}"))
+                .to_string();
+            assert!(e.contains("test_experiment.toml:17: "), "{line}: {e}");
+            for f in *fragments {
+                assert!(e.contains(f), "{line}: {e:?} lacks {f:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn parser_errors_name_the_key() {
+        let bad = GOOD.replacen("rate_hz = 1000.0", "rate_hz = \"fast\"", 1);
+        let e = load(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("test_experiment.toml:4: experiment.rate_hz: invalid type"),
+            "{e}"
+        );
+        let bad = GOOD.replacen("kp = 100.0", "kp = 100.0\nki = 1.0", 1);
+        let e = load(&bad).unwrap_err().to_string();
+        assert!(e.contains(":12: controller.ki: unknown field `ki`"), "{e}");
+    }
+
+    #[test]
+    fn overrides_are_named_by_their_flag() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/test_experiment.toml");
+        let o = Overrides {
+            duration: Some(-1.0),
+            ..Overrides::default()
+        };
+        let e = Experiment::from_str(GOOD, &path, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test_experiment.toml: --duration (replacing experiment.duration)"),
+            "{e}"
+        );
+        let o = Overrides {
+            rate_hz: Some(1e6),
+            ..Overrides::default()
+        };
+        let e = Experiment::from_str(GOOD, &path, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--rate") && e.contains("supported range"), "{e}");
+        let o = Overrides {
+            out: Some("/proc/nope/x.mcap".into()),
+            ..Overrides::default()
+        };
+        let e = Experiment::from_str(GOOD, &path, &o)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--out") && e.contains("/proc"), "{e}");
+    }
+
+    #[test]
+    fn output_paths_are_checked() {
+        let dir = std::env::temp_dir().join(format!("torqueloop-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("file");
+        std::fs::write(&file, "x").unwrap();
+        assert!(check_output(&dir.join("run.mcap")).is_ok());
+        assert!(check_output(&dir.join("new/sub/run.mcap")).is_ok());
+        assert!(check_output(&file).is_ok());
+        let e = check_output(&file.join("run.mcap")).unwrap_err();
+        assert!(e.contains("is not a directory"), "{e}");
+        let e = check_output(&file.join("a/b.mcap")).unwrap_err();
+        assert!(e.contains("is not a directory"), "{e}");
+        let e = check_output(&dir).unwrap_err();
+        assert!(e.contains("not a regular file"), "{e}");
+        let e = check_output(Path::new("/proc/nope/x.mcap")).unwrap_err();
+        assert!(e.contains("cannot create a file in"), "{e}");
+        // no probe file is left behind
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(left.len(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn cores_outside_the_affinity_mask_are_rejected() {
+        let cores = usable_cores();
+        assert!(!cores.is_empty());
+        let bad = cores.last().unwrap() + 1;
+        let text = format!("{GOOD}[realtime]\nplant_core = {bad}\n");
+        let e = load(&text).unwrap_err().to_string();
+        assert!(e.contains(":16: realtime.plant_core: core"), "{e}");
+        assert_eq!(core_list(&[0, 1, 2, 3]), "0 … 3");
+        assert_eq!(core_list(&[0, 1]), "0, 1");
+        assert_eq!(core_list(&[0, 2, 5]), "0, 2, 5");
+    }
+
+    #[test]
+    fn a_far_payload_is_rejected_not_lumped_into_an_infinite_inertia() {
+        let text = format!("{GOOD}[plant.payload]\nmass = 2.0\ncom = [1e308, 0.0, 0.0]\n");
+        let e = load(&text).unwrap_err().to_string();
+        assert!(e.contains(":17: plant.payload.com: "), "{e}");
+        assert!(e.contains("out of range"), "{e}");
+        let near = format!("{GOOD}[plant.payload]\nmass = 2.0\ncom = [0.0, 0.0, 0.05]\n");
+        let m = load(&near).unwrap().plant_model;
+        assert!(
+            m.bodies
+                .iter()
+                .all(|b| b.inertia_com.iter().all(|v| v.is_finite()))
+        );
+    }
+
+    #[test]
+    fn absurd_masses_are_rejected_before_they_overflow() {
+        let text = format!("{GOOD}[plant.payload]\nmass = 1e308\n");
+        let e = load(&text).unwrap_err().to_string();
+        assert!(
+            e.contains(":15: plant.payload: the plant's model has"),
+            "{e}"
+        );
+        let text = format!("{GOOD}[controller_model]\nmass_scale = 1e308\n");
+        let e = load(&text).unwrap_err().to_string();
+        assert!(
+            e.contains(":16: controller_model.mass_scale: the controller's model has"),
+            "{e}"
+        );
+        let e = load(&GOOD.replacen("rate_hz = 1000.0", "rate_hz = -1e300", 1))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("-1e300 Hz"), "{e}");
     }
 
     #[test]

@@ -68,8 +68,11 @@ pub struct PoseSpec {
 
 type Num = Option<Spanned<f64>>;
 
-/// One `[[dh.link]]` row. Lengths in m, angles in rad. Absent numbers are 0,
-/// absent limits unbounded. The inertia about the centre of mass is either
+/// One `[[dh.link]]` row. Lengths in m, angles in rad. The DH columns are
+/// required: `a`, `alpha` and the constant `d` (revolute rows) or `theta`
+/// (prismatic rows), so that a forgotten column is an error rather than a
+/// silent 0; `offset` defaults to 0. Absent inertial and friction numbers
+/// are 0, absent limits unbounded. The inertia about the centre of mass is either
 /// `inertia = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]` or the six
 /// keys `ixx iyy izz ixy ixz iyz` (absent ones 0), not both.
 #[derive(Clone, Debug, Deserialize)]
@@ -296,6 +299,26 @@ pub fn build_dh(
             }
         }
         let revolute = row.kind == DhJointType::Revolute;
+        let (constant_key, constant) = match revolute {
+            true => ("d", &row.d),
+            false => ("theta", &row.theta),
+        };
+        for (key, v) in [
+            ("a", &row.a),
+            ("alpha", &row.alpha),
+            (constant_key, constant),
+        ] {
+            if v.is_none() {
+                let kind = if revolute { "revolute" } else { "prismatic" };
+                let msg = format!(
+                    "missing DH column in row {} ([[dh.link]] number {}): every {kind} row gives \
+                     a, alpha and {constant_key} (write 0.0 explicitly); offset is optional",
+                    k + 1,
+                    k + 1
+                );
+                return Err(err(&jname, key, msg, span.clone()));
+            }
+        }
         let (key, misplaced, kind, fix) = match revolute {
             true => ("theta", &row.theta, "revolute", "d and offset"),
             false => ("d", &row.d, "prismatic", "theta and offset"),
@@ -613,13 +636,13 @@ mod tests {
         let bar = |c: f64| format!("mass = 1.0\ncom = [{c:?}, 0, 0]\niyy = 0.02\nizz = 0.02\n");
         let standard = format!(
             "[robot]\nname = \"s\"\n[dh]\nconvention = \"standard\"\n\
-             [[dh.link]]\na = 0.5\n{}[[dh.link]]\na = 0.4\n{}",
+             [[dh.link]]\na = 0.5\nalpha = 0.0\nd = 0.0\n{}[[dh.link]]\na = 0.4\nalpha = 0.0\nd = 0.0\n{}",
             bar(-0.25),
             bar(-0.2)
         );
         let modified = format!(
             "[robot]\nname = \"m\"\nee_frame = \"tool\"\n[dh]\nconvention = \"modified\"\ntool = {{ xyz = [0.4, 0, 0] }}\n\
-             [[dh.link]]\na = 0.0\n{}[[dh.link]]\na = 0.5\n{}",
+             [[dh.link]]\na = 0.0\nalpha = 0.0\nd = 0.0\n{}[[dh.link]]\na = 0.5\nalpha = 0.0\nd = 0.0\n{}",
             bar(0.25),
             bar(0.2)
         );

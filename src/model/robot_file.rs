@@ -106,7 +106,7 @@ pub fn load_model(path: &Path) -> Result<Model, ModelError> {
     match path.extension().and_then(|e| e.to_str()) {
         Some("urdf") => load_urdf(path)?.build(),
         Some("toml") => {
-            let text = std::fs::read_to_string(path).map_err(|e| ModelError::Io {
+            let text = super::read_text(path).map_err(|e| ModelError::Io {
                 path: source.clone(),
                 source: e,
             })?;
@@ -133,17 +133,14 @@ pub fn load_robot_toml_str(
     default_name: &str,
 ) -> Result<Model, ModelError> {
     let line = |span: Range<usize>| Some(line_at(text, span.start));
-    let file: RobotToml = toml::from_str(text).map_err(|e| ModelError::Parse {
-        path: source.to_string(),
-        line: e.span().map(|s| line_at(text, s.start)),
-        message: e.message().trim_end().to_string(),
-    })?;
+    let file: RobotToml =
+        toml::from_str(text).map_err(|e| super::toml_parse_error(text, source, &e))?;
     let r = &file.robot;
     let name = r.name.clone().unwrap_or_else(|| default_name.to_string());
     let mut b: ModelBuilder = match (&r.urdf, &file.dh) {
         (Some(u), None) => {
             let path = dir.join(u.get_ref());
-            let urdf_text = std::fs::read_to_string(&path).map_err(|e| {
+            let urdf_text = super::read_text(&path).map_err(|e| {
                 let msg = format!("cannot read {}: {e}", path.display());
                 ModelError::invalid(source, "robot", "urdf", msg).at_line(line(u.span()))
             })?;
@@ -649,12 +646,16 @@ tool = { xyz = [0.1, 0, 0] }
 
 [[dh.link]]
 a = 0.5
+alpha = 0.0
+d = 0.0
 mass = 1.0
 com = [-0.25, 0, 0]
 inertia = [[0, 0, 0], [0, 0.02, 0], [0, 0, 0.02]]
 
 [[dh.link]]
 a = 0.5
+alpha = 0.0
+d = 0.0
 mass = 1.0
 com = [-0.25, 0, 0]
 ixx = 0.0
@@ -782,6 +783,22 @@ izz = 0.02
                 ),
                 "tool =",
                 &["dh.tool", "not finite"],
+            ),
+            (
+                {
+                    // the second row without alpha
+                    let at = DH_OK.rfind("[[dh.link]]").expect("two rows");
+                    let (head, tail) = DH_OK.split_at(at);
+                    let tail = tail.replacen("[[dh.link]]", "[[dh.link]] # second", 1);
+                    format!("{head}{}", tail.replacen("alpha = 0.0\n", "", 1))
+                },
+                "# second",
+                &["joint2", "alpha", "missing DH column in row 2"],
+            ),
+            (
+                DH_OK.replacen("d = 0.0\n", "type = \"prismatic\"\n", 1),
+                "[[dh.link]]",
+                &["joint1", "theta", "missing DH column", "prismatic"],
             ),
             (
                 DH_OK.replacen("[robot]", "[robot\n", 1),

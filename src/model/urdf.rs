@@ -46,7 +46,7 @@ use super::{
 /// Reads and loads a URDF file; see [`load_urdf_str`].
 pub fn load_urdf(path: &Path) -> Result<ModelBuilder, ModelError> {
     let source = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| ModelError::Io {
+    let text = super::read_text(path).map_err(|e| ModelError::Io {
         path: source.clone(),
         source: e,
     })?;
@@ -67,6 +67,7 @@ pub fn load_urdf_str_with(
     source: &str,
     skip_triangle_inequality: bool,
 ) -> Result<ModelBuilder, ModelError> {
+    check_nesting(text, source)?;
     check_joint_types(text, source)?;
     let mut skip_triangle_inequality = skip_triangle_inequality;
     for (at, attrs) in start_tags(text, "torqueloop") {
@@ -141,10 +142,85 @@ fn start_tags<'a>(text: &'a str, tag: &'a str) -> impl Iterator<Item = (usize, &
             if !after.starts_with(|c: char| c.is_whitespace() || c == '>' || c == '/') {
                 continue;
             }
-            let attrs = &after[..after.find('>').unwrap_or(after.len())];
+            let attrs = match after.find('>') {
+                Some(end) => &after[..end],
+                None => {
+                    // no `>` left: no later tag is complete either (and
+                    // searching again from every `<` would be quadratic)
+                    pos = text.len();
+                    after
+                }
+            };
             return Some((at, attrs));
         }
     })
+}
+
+/// Deepest element nesting accepted. Real URDFs nest about 6 deep
+/// (`robot/link/visual/geometry/mesh`); the XML parser recurses once per
+/// level, so a hostile file nested 30 000 deep would overflow the stack.
+pub const MAX_XML_DEPTH: usize = 256;
+
+/// Rejects documents nested deeper than [`MAX_XML_DEPTH`] before the
+/// recursive parser sees them. A linear scan of tags: comments, CDATA,
+/// processing instructions and declarations are skipped, quoted attribute
+/// values may contain `>`.
+fn check_nesting(text: &str, source: &str) -> Result<(), ModelError> {
+    let skip_to = |from: usize, end: &str| text[from..].find(end).map(|e| from + e + end.len());
+    let mut depth = 0usize;
+    let mut pos = 0;
+    while let Some(lt) = text[pos..].find('<') {
+        let at = pos + lt;
+        let rest = &text[at..];
+        let next = if rest.starts_with("<!--") {
+            skip_to(at, "-->")
+        } else if rest.starts_with("<![CDATA[") {
+            skip_to(at, "]]>")
+        } else if rest.starts_with("<?") {
+            skip_to(at, "?>")
+        } else if rest.starts_with("<!") || rest.starts_with("</") {
+            if rest.starts_with("</") {
+                depth = depth.saturating_sub(1);
+            }
+            skip_to(at, ">")
+        } else {
+            // a start tag: its end is the first `>` outside quotes
+            let mut quote = None;
+            let end = rest.char_indices().skip(1).find_map(|(i, c)| {
+                match (quote, c) {
+                    (None, '"' | '\'') => quote = Some(c),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, '>') => return Some(i),
+                    _ => {}
+                }
+                None
+            });
+            match end {
+                Some(e) => {
+                    if !rest[..e].ends_with('/') {
+                        depth += 1;
+                        if depth > MAX_XML_DEPTH {
+                            return Err(ModelError::Parse {
+                                path: source.to_string(),
+                                line: Some(line_at(text, at)),
+                                message: format!(
+                                    "not a valid URDF: elements are nested more than \
+                                     {MAX_XML_DEPTH} deep"
+                                ),
+                            });
+                        }
+                    }
+                    Some(at + e + 1)
+                }
+                None => None,
+            }
+        };
+        match next {
+            Some(n) => pos = n,
+            None => break, // unterminated: the parser reports it
+        }
+    }
+    Ok(())
 }
 
 /// Value of attribute `key` in a start tag's attribute text.
@@ -754,6 +830,50 @@ mod tests {
         assert!(
             e.starts_with("x.urdf:3: torqueloop: skip_triangle_inequality: "),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn deep_nesting_is_rejected_before_the_parser_recurses() {
+        // 30 000 levels overflowed the main thread's stack in urdf-rs
+        let n = 30_000;
+        let text = format!(
+            "<robot name=\"x\">\n{}{}</robot>",
+            "<a>".repeat(n),
+            "</a>".repeat(n)
+        );
+        let e = load_urdf_str(&text, "deep.urdf").unwrap_err().to_string();
+        assert!(
+            e.starts_with("deep.urdf:2: not a valid URDF: elements are nested more than 256"),
+            "{e}"
+        );
+        // comments, CDATA, declarations, self-closing tags and quoted `>`
+        // do not count
+        let ok = format!(
+            "<?xml version=\"1.0\"?><!DOCTYPE robot><robot name=\"a>b\">{}<!-- <x> --><![CDATA[<y>]]></robot>",
+            "<link name='l'/>".repeat(1000)
+        );
+        assert!(check_nesting(&ok, "x").is_ok());
+        let at_limit = format!(
+            "{}{}",
+            "<a>".repeat(MAX_XML_DEPTH),
+            "</a>".repeat(MAX_XML_DEPTH)
+        );
+        assert!(check_nesting(&at_limit, "x").is_ok());
+        let over = format!("<b>{at_limit}</b>");
+        assert!(check_nesting(&over, "x").is_err());
+    }
+
+    #[test]
+    fn many_unterminated_tags_are_scanned_in_linear_time() {
+        // `<joint` without any `>`: each start tag used to search to the end
+        let text = "<joint ".repeat(200_000);
+        let t = std::time::Instant::now();
+        assert!(load_urdf_str(&text, "x.urdf").is_err());
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(5),
+            "{:?}",
+            t.elapsed()
         );
     }
 
