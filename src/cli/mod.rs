@@ -12,6 +12,7 @@
 //! example a failed write to stdout).
 
 pub mod eval;
+pub mod jitter;
 pub mod model_cmd;
 pub mod run;
 
@@ -47,6 +48,9 @@ pub enum Command {
     /// The recorder process of an experiment (started by `run`): writes
     /// every tick to one MCAP file.
     Record(run::RecordArgs),
+    /// Measure timer wake-up lateness per core with the plant's clock path
+    /// (optionally iceoryx2 round trips and a cyclictest comparison).
+    Jitter(jitter::JitterArgs),
 }
 
 impl Command {
@@ -59,6 +63,7 @@ impl Command {
             Command::Plant(args) => run::run_plant(args),
             Command::Controller(args) => run::run_controller(args),
             Command::Record(args) => run::run_record(args),
+            Command::Jitter(args) => jitter::run(args),
         }
     }
 }

@@ -14,6 +14,7 @@
 
 pub mod clock;
 pub mod hist;
+pub mod jitter;
 pub mod sched;
 pub mod wait;
 
