@@ -51,11 +51,11 @@ pub use services::{
     CleanupReport, CommandPublisher, CommandSubscriber, Endpoint, EndpointBuilder, IpcError,
     ServiceNames, StatePublisher, StateSubscriber, validate_experiment_name,
 };
-pub use termination::{
-    StopToken, install_termination_handler, request_termination, termination_requested,
-};
 pub use telemetry::{
     ControllerRecord, Overflow, PlantRecord, ReportMsg, Source, TelemetryOptions, TelemetryPipe,
     TelemetrySubscriber,
+};
+pub use termination::{
+    StopToken, install_termination_handler, request_termination, termination_requested,
 };
 pub use waiting::WaitOutcome;
