@@ -8,8 +8,9 @@
 //!
 //! Exit codes: 0 success; 2 bad input or usage (a [`BadInput`] anywhere in
 //! the error chain; clap's own usage errors exit 2 as well); 3 a control
-//! loop or a child of `run` failed ([`LoopFailure`]); 1 anything else (for
-//! example a failed write to stdout).
+//! loop or a child of `run` failed ([`LoopFailure`]); 4 (`plant` and
+//! `controller` only) the peer process died or went away ([`PeerLost`]);
+//! 1 anything else (for example a failed write to stdout).
 
 pub mod eval;
 pub mod jitter;
@@ -74,6 +75,21 @@ pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_FAILURE: u8 = 1;
 /// Exit code when a loop process (or a child of `run`) failed.
 pub const EXIT_LOOP_FAILED: u8 = 3;
+/// Exit code of `plant` / `controller` when the peer process died, left
+/// or fell silent.
+pub const EXIT_PEER_LOST: u8 = 4;
+
+/// Marks an error as a lost peer: exit code [`EXIT_PEER_LOST`].
+#[derive(Debug)]
+pub struct PeerLost(pub String);
+
+impl fmt::Display for PeerLost {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for PeerLost {}
 
 /// Marks an error as a failed control loop: exit code [`EXIT_LOOP_FAILED`].
 #[derive(Debug)]
@@ -110,6 +126,8 @@ pub fn bad_input<T>(message: impl Into<String>) -> anyhow::Result<T> {
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|e| e.is::<BadInput>()) {
         EXIT_BAD_INPUT
+    } else if err.chain().any(|e| e.is::<PeerLost>()) {
+        EXIT_PEER_LOST
     } else if err.chain().any(|e| e.is::<LoopFailure>()) {
         EXIT_LOOP_FAILED
     } else {

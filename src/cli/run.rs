@@ -8,11 +8,33 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 
-use super::{BadInput, LoopFailure, bad_input};
-use crate::config::{ClockMode, Experiment, Overrides};
+use super::{BadInput, EXIT_BAD_INPUT, LoopFailure, PeerLost, bad_input};
+use crate::config::{ClockMode, Experiment, Overrides, Resume};
 use crate::ipc::telemetry::ForwarderStats;
-use crate::process::loops::{self, ControllerOutcome, LoopOptions, PlantOutcome};
+use crate::process::loops::{
+    self, ControllerOutcome, LoopOptions, NanInjection, PlantOutcome, ProcessError,
+};
 use crate::process::recorder;
+
+/// The exit codes, for `--help`.
+pub const RUN_EXIT_CODES: &str = "\
+Exit codes:
+  0  success (also after SIGINT/SIGTERM: the run stops early, the log is finalized)
+  2  bad configuration or usage; a child refused the configuration (a plant
+     of another experiment file under the same name: handshake mismatch)
+  3  a child failed (killed, crashed, lost its peer), or the plant ended the
+     run in safe mode (always after an entry with [safety] resume = \"never\")
+  1  anything else";
+
+/// The exit codes of `plant` / `controller`, for `--help`.
+pub const LOOP_EXIT_CODES: &str = "\
+Exit codes:
+  0  success (also after SIGINT/SIGTERM)
+  2  bad configuration or usage; controller: the plant runs a different
+     experiment (name, rate, DOF or plant model fingerprint)
+  3  the loop failed; plant: the run ended in safe mode
+  4  the peer process died, exited without its final state, or fell silent
+  1  anything else";
 
 /// The experiment `run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = concat!(
@@ -74,6 +96,7 @@ impl OverrideArgs {
 
 /// `torqueloop run [EXPERIMENT.toml]`.
 #[derive(Debug, Args)]
+#[command(after_help = RUN_EXIT_CODES)]
 pub struct RunArgs {
     /// Experiment file; default: the built-in Panda operational-space circle.
     pub experiment: Option<PathBuf>,
@@ -86,10 +109,45 @@ pub struct RunArgs {
     /// (`plant.json`, `controller.json`, `recorder.json`).
     #[arg(long)]
     pub json_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub inject: InjectArgs,
+}
+
+/// Test hooks (hidden from `--help`): fault injection in the controller.
+#[derive(Debug, Clone, Default, Args)]
+pub struct InjectArgs {
+    /// Test hook: answer the states from this sequence number on with a
+    /// NaN torque on joint 0 (the plant must reject it and enter safe mode).
+    #[arg(long, hide = true, value_name = "SEQ")]
+    pub inject_nan_after: Option<u64>,
+    /// Test hook: how many states get a NaN answer (default: all).
+    #[arg(long, hide = true, value_name = "N", requires = "inject_nan_after")]
+    pub inject_nan_count: Option<u64>,
+}
+
+impl InjectArgs {
+    fn injection(&self) -> Option<NanInjection> {
+        self.inject_nan_after.map(|after| NanInjection {
+            after,
+            count: self.inject_nan_count.unwrap_or(u64::MAX),
+        })
+    }
+
+    fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(s) = self.inject_nan_after {
+            a.extend(["--inject-nan-after".into(), s.to_string()]);
+        }
+        if let Some(n) = self.inject_nan_count {
+            a.extend(["--inject-nan-count".into(), n.to_string()]);
+        }
+        a
+    }
 }
 
 /// `torqueloop plant --config EXP.toml` / `torqueloop controller --config EXP.toml`.
 #[derive(Debug, Args)]
+#[command(after_help = LOOP_EXIT_CODES)]
 pub struct LoopArgs {
     /// Experiment file.
     #[arg(long)]
@@ -103,6 +161,8 @@ pub struct LoopArgs {
     /// first tick (what `run` passes when it starts the recorder).
     #[arg(long)]
     pub wait_recorder: bool,
+    #[command(flatten)]
+    pub inject: InjectArgs,
 }
 
 fn load(path: &Path, o: &OverrideArgs) -> anyhow::Result<Experiment> {
@@ -132,6 +192,20 @@ fn loop_options(args: &LoopArgs) -> LoopOptions {
         wait_for_recorder: args
             .wait_recorder
             .then_some(Duration::from_secs(RECORDER_WAIT_S)),
+        inject_nan: args.inject.injection(),
+    }
+}
+
+/// A loop's error with the exit code it deserves: 4 for a lost peer, 2 for
+/// a configuration mismatch, else 3.
+fn loop_error(who: &str, e: ProcessError) -> anyhow::Error {
+    let msg = format!("{who}: {e}");
+    if e.is_peer_lost() {
+        anyhow::Error::new(PeerLost(msg))
+    } else if e.is_config_mismatch() {
+        anyhow::Error::new(BadInput(msg))
+    } else {
+        anyhow::Error::new(LoopFailure(msg))
     }
 }
 
@@ -141,8 +215,11 @@ pub const RECORDER_WAIT_S: u64 = 10;
 /// `torqueloop plant`.
 pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: PlantOutcome = loops::run_plant(&exp, &loop_options(args))
-        .map_err(|e| anyhow::Error::new(LoopFailure(format!("plant: {e}"))))?;
+    if args.inject.inject_nan_after.is_some() {
+        return bad_input("--inject-nan-after is a controller option");
+    }
+    let out: PlantOutcome =
+        loops::run_plant(&exp, &loop_options(args)).map_err(|e| loop_error("plant", e))?;
     print_rt("plant", &out.rt);
     let s = &out.summary;
     println!(
@@ -173,6 +250,21 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     if let (Some(r), Some(m)) = (s.orientation_rms_error_rad, s.orientation_max_error_rad) {
         println!("tracking: orientation RMS {:.3e} rad, max {:.3e} rad", r, m);
     }
+    println!(
+        "safety: {} safe-mode entries ({}), {} ticks in safe mode{}, {} out-of-range commands, {} controller deaths detected; ended in {} mode",
+        s.safe_mode_entries,
+        s.safe_mode_reasons.describe(),
+        s.safe_mode_ticks,
+        s.first_safe_mode_tick
+            .map_or(String::new(), |t| format!(" (first at tick {t})")),
+        s.out_of_range_commands,
+        s.controller_deaths,
+        if s.ended_in_safe_mode {
+            "safe"
+        } else {
+            "normal"
+        },
+    );
     print_histograms("plant", &out.histograms);
     if exp.clock == ClockMode::Realtime {
         println!(
@@ -192,6 +284,19 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
             "cpu_s": crate::rt::clock::process_cpu_s(),
         });
         write_json(path, &v)?;
+    }
+    // An interrupted run may stop in a safe-mode episode that would have
+    // ended; with resume = "never" any entry is final.
+    if s.ended_in_safe_mode && (exp.safety.resume == Resume::Never || !out.interrupted) {
+        let why = match exp.safety.resume {
+            Resume::Never => "[safety] resume = \"never\"",
+            Resume::Auto => "no good commands resumed control before the end",
+        };
+        return Err(anyhow::Error::new(LoopFailure(format!(
+            "plant: the run ended in safe mode ({why}); {} safe-mode entries ({})",
+            s.safe_mode_entries,
+            s.safe_mode_reasons.describe()
+        ))));
     }
     Ok(())
 }
@@ -241,7 +346,7 @@ fn print_telemetry(who: &str, t: &ForwarderStats) {
 pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
     let out: ControllerOutcome = loops::run_controller(&exp, &loop_options(args))
-        .map_err(|e| anyhow::Error::new(LoopFailure(format!("controller: {e}"))))?;
+        .map_err(|e| loop_error("controller", e))?;
     print_rt("controller", &out.rt);
     println!(
         "controller: {} {} commands{}",
@@ -352,10 +457,22 @@ fn describe(s: &ExitStatus) -> String {
     }
 }
 
+/// After the plant has gone, how long `run` lets the controller and the
+/// recorder notice it by themselves (the controller exits 4, the recorder
+/// finalizes its file) before it stops them.
+pub const PLANT_GONE_GRACE: Duration = Duration::from_secs(5);
+
 /// `torqueloop run`: validates the experiment, starts the recorder, the
 /// plant and the controller as children (the loops pin themselves to their
 /// configured cores; the recorder stays unpinned at normal priority),
 /// forwards SIGINT/SIGTERM to them, waits and reports their exit status.
+///
+/// A failing child does not take the others down at once: without its
+/// controller the plant goes on in safe mode (and a controller started by
+/// hand re-attaches); without its plant the controller and the recorder
+/// stop by themselves (after [`PLANT_GONE_GRACE`] `run` stops them); the
+/// loops do not need the recorder. A child that exits 2 (it refused the
+/// configuration) stops everything at once.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let path = args
         .experiment
@@ -407,6 +524,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         if log.is_some() {
             extra.push("--wait-recorder".into());
         }
+        if role == "controller" {
+            extra.extend(args.inject.to_args());
+        }
         let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
         match spawn(role, &path, &args.overrides, &extra) {
             Ok(c) => children.push((role, c)),
@@ -417,24 +537,76 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         }
     }
     let mut statuses: Vec<Option<ExitStatus>> = vec![None; children.len()];
-    let mut forwarded = false;
-    while statuses.iter().any(Option::is_none) {
-        for (slot, (_, child)) in statuses.iter_mut().zip(children.iter_mut()) {
+    let mut stopping = false;
+    let mut plant_gone_at: Option<std::time::Instant> = None;
+    let stop_rest = |statuses: &[Option<ExitStatus>], children: &[(&str, Child)]| {
+        for (slot, (_, child)) in statuses.iter().zip(children.iter()) {
             if slot.is_none() {
-                *slot = child.try_wait().context("waiting for a child")?;
+                // SAFETY: plain kill(2) on our own child's pid.
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
             }
         }
-        // A signal to `run`, or one child failing, stops the others (the
-        // recorder finalizes its file on SIGTERM).
-        let failed = statuses.iter().flatten().any(|s| !s.success());
-        if (crate::ipc::termination_requested() || failed) && !forwarded {
-            forwarded = true;
-            for (slot, (_, child)) in statuses.iter().zip(children.iter()) {
-                if slot.is_none() {
-                    // SAFETY: plain kill(2) on our own child's pid.
-                    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-                }
+    };
+    while statuses.iter().any(Option::is_none) {
+        let mut newly = Vec::new();
+        for (slot, (role, child)) in statuses.iter_mut().zip(children.iter_mut()) {
+            if slot.is_some() {
+                continue;
             }
+            *slot = child.try_wait().context("waiting for a child")?;
+            if let Some(st) = slot {
+                newly.push((*role, *st));
+            }
+        }
+        let running = |who: &str| {
+            children
+                .iter()
+                .zip(&statuses)
+                .any(|((role, _), s)| *role == who && s.is_none())
+        };
+        for (role, st) in newly {
+            if role == "plant" {
+                plant_gone_at = Some(std::time::Instant::now());
+            }
+            if st.success() || stopping || st.code() == Some(EXIT_BAD_INPUT.into()) {
+                continue;
+            }
+            match role {
+                "controller" if running("plant") && exp.clock == ClockMode::Lockstep => {
+                    eprintln!(
+                        "run: the controller stopped ({}); a lockstep plant stops too",
+                        describe(&st)
+                    )
+                }
+                "controller" if running("plant") => eprintln!(
+                    "run: the controller stopped ({}); the plant goes on in safe mode — \
+                     `torqueloop controller --config {}` re-attaches a new one",
+                    describe(&st),
+                    path.display()
+                ),
+                "plant" if running("controller") || running("recorder") => eprintln!(
+                    "run: the plant stopped ({}); waiting for the controller and the recorder \
+                     to notice",
+                    describe(&st)
+                ),
+                "recorder" if running("plant") => eprintln!(
+                    "run: the recorder stopped ({}); the loops go on without a log",
+                    describe(&st)
+                ),
+                _ => {}
+            }
+        }
+        // A signal to `run`, a child refusing the configuration, or the
+        // plant gone for too long: stop the others (the recorder finalizes
+        // its file on SIGTERM).
+        let refused = statuses
+            .iter()
+            .flatten()
+            .any(|s| s.code() == Some(EXIT_BAD_INPUT.into()));
+        let plant_overdue = plant_gone_at.is_some_and(|t| t.elapsed() > PLANT_GONE_GRACE);
+        if (crate::ipc::termination_requested() || refused || plant_overdue) && !stopping {
+            stopping = true;
+            stop_rest(&statuses, &children);
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -444,11 +616,29 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         .map(|((role, _), s)| format!("{role} {}", s.as_ref().map_or("?".into(), describe)))
         .collect();
     println!("run: {}", report.join(", "));
-    if statuses.iter().flatten().all(|s| s.success()) {
+    let failed: Vec<&str> = children
+        .iter()
+        .zip(&statuses)
+        .filter(|(_, s)| !s.is_some_and(|s| s.success()))
+        .map(|((role, _), _)| *role)
+        .collect();
+    let refused: Vec<&str> = children
+        .iter()
+        .zip(&statuses)
+        .filter(|(_, s)| s.is_some_and(|s| s.code() == Some(EXIT_BAD_INPUT.into())))
+        .map(|((role, _), _)| *role)
+        .collect();
+    if !refused.is_empty() {
+        bad_input(format!(
+            "{} refused the configuration (see its message above)",
+            refused.join(" and ")
+        ))
+    } else if failed.is_empty() {
         Ok(())
     } else {
-        Err(anyhow::Error::new(LoopFailure(
-            "a child process failed".into(),
-        )))
+        Err(anyhow::Error::new(LoopFailure(format!(
+            "{} failed",
+            failed.join(", ")
+        ))))
     }
 }

@@ -23,6 +23,14 @@
 //! message, see `services`) together with size and alignment when a process
 //! attaches, independent of the Rust module path.
 //!
+//! # Handshake
+//!
+//! Every [`StateMsg`] also carries the plant's identity ([`Handshake`]:
+//! experiment-name hash, period, DOF, model fingerprint). The controller
+//! compares it with what its own copy of the experiment expects before it
+//! answers a state, and refuses a plant that differs — on the first state
+//! and on every later one (a few integer compares).
+//!
 //! Arrays have room for [`MAX_DOF`] joints; only the first `dof` entries are
 //! meaningful and the rest are kept at zero. There is no padding anywhere
 //! (`reserved` fills the tail of [`CommandMsg`]), so a raw byte dump of a
@@ -187,6 +195,12 @@ pub struct StateMsg {
     pub qd: [f64; MAX_DOF],
     /// Torque actually applied during the previous tick (after saturation).
     pub tau_applied: [f64; MAX_DOF],
+    /// Handshake: the plant's period [ns] (see [`Handshake`]).
+    pub period_ns: u64,
+    /// Handshake: [`experiment_hash`] of the plant's experiment name.
+    pub experiment_hash: u64,
+    /// Handshake: `Model::fingerprint()` of the plant's model as loaded.
+    pub model_fingerprint: u64,
 }
 
 impl StateMsg {
@@ -201,7 +215,28 @@ impl StateMsg {
             q: [0.0; MAX_DOF],
             qd: [0.0; MAX_DOF],
             tau_applied: [0.0; MAX_DOF],
+            period_ns: 0,
+            experiment_hash: 0,
+            model_fingerprint: 0,
         }
+    }
+
+    /// The handshake fields of this state.
+    pub fn handshake(&self) -> Handshake {
+        Handshake {
+            experiment_hash: self.experiment_hash,
+            period_ns: self.period_ns,
+            dof: self.dof,
+            model_fingerprint: self.model_fingerprint,
+        }
+    }
+
+    /// Stamp the handshake fields (`dof` included).
+    pub fn set_handshake(&mut self, h: &Handshake) {
+        self.experiment_hash = h.experiment_hash;
+        self.period_ns = h.period_ns;
+        self.dof = h.dof;
+        self.model_fingerprint = h.model_fingerprint;
     }
 
     /// Zeroed message with `dof` joints.
@@ -266,6 +301,69 @@ impl StateMsg {
 impl Default for StateMsg {
     fn default() -> Self {
         Self::zeroed()
+    }
+}
+
+/// FNV-1a (64 bit) of an experiment name, as carried in
+/// [`StateMsg::experiment_hash`].
+pub fn experiment_hash(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The identity of a plant, carried in every [`StateMsg`]: which experiment
+/// it runs, at which rate, with how many joints and which model. A
+/// controller computes the values it expects from its own copy of the
+/// experiment (the *plant's* model as the experiment defines it, payload
+/// included — not the controller's own model, which an experiment may make
+/// deliberately different) and refuses a plant that differs.
+///
+/// Comparing two handshakes is a few integer compares: the controller does
+/// it for every state, so a plant restarted with another experiment file
+/// mid-run is refused too.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Handshake {
+    /// [`experiment_hash`] of the experiment name.
+    pub experiment_hash: u64,
+    /// Plant period [ns].
+    pub period_ns: u64,
+    /// Joints.
+    pub dof: u32,
+    /// `Model::fingerprint()` of the plant's model.
+    pub model_fingerprint: u64,
+}
+
+impl Handshake {
+    /// Names of the fields in which `self` and `other` differ.
+    pub fn differences(&self, other: &Self) -> Vec<&'static str> {
+        let mut d = Vec::new();
+        if self.experiment_hash != other.experiment_hash {
+            d.push("experiment");
+        }
+        if self.period_ns != other.period_ns {
+            d.push("rate");
+        }
+        if self.dof != other.dof {
+            d.push("dof");
+        }
+        if self.model_fingerprint != other.model_fingerprint {
+            d.push("model fingerprint");
+        }
+        d
+    }
+
+    /// `experiment #…, 1000 Hz (period 1000000 ns), 7 DOF, model fingerprint …`.
+    pub fn describe(&self) -> String {
+        let hz = if self.period_ns > 0 {
+            format!("{} Hz", 1e9 / self.period_ns as f64)
+        } else {
+            "no rate".into()
+        };
+        format!(
+            "experiment #{:016x}, {hz} (period {} ns), {} DOF, model fingerprint {:016x}",
+            self.experiment_hash, self.period_ns, self.dof, self.model_fingerprint
+        )
     }
 }
 
@@ -400,8 +498,8 @@ mod tests {
 
     #[test]
     fn layout_is_fixed_and_padding_free() {
-        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF);
-        assert_eq!(size_of::<StateMsg>(), 320);
+        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8);
+        assert_eq!(size_of::<StateMsg>(), 344);
         assert_eq!(align_of::<StateMsg>(), 8);
         assert_eq!(offset_of!(StateMsg, seq), 0);
         assert_eq!(offset_of!(StateMsg, t_plant), 8);
@@ -411,6 +509,9 @@ mod tests {
         assert_eq!(offset_of!(StateMsg, q), 32);
         assert_eq!(offset_of!(StateMsg, qd), 32 + 96);
         assert_eq!(offset_of!(StateMsg, tau_applied), 32 + 192);
+        assert_eq!(offset_of!(StateMsg, period_ns), 320);
+        assert_eq!(offset_of!(StateMsg, experiment_hash), 328);
+        assert_eq!(offset_of!(StateMsg, model_fingerprint), 336);
 
         assert_eq!(size_of::<CommandMsg>(), 384);
         assert_eq!(align_of::<CommandMsg>(), 8);
@@ -436,6 +537,30 @@ mod tests {
             assert_eq!(StateMsg::type_name(), "torqueloop::StateMsg");
             assert_eq!(CommandMsg::type_name(), "torqueloop::CommandMsg");
         }
+    }
+
+    #[test]
+    fn handshake_round_trips_and_names_differences() {
+        let h = Handshake {
+            experiment_hash: experiment_hash("a"),
+            period_ns: 1_000_000,
+            dof: 7,
+            model_fingerprint: 42,
+        };
+        let mut s = StateMsg::zeroed();
+        s.set_handshake(&h);
+        assert_eq!(s.handshake(), h);
+        assert_eq!(s.dof, 7);
+        assert!(h.differences(&h).is_empty());
+        let other = Handshake {
+            experiment_hash: experiment_hash("b"),
+            period_ns: 2_000_000,
+            ..h
+        };
+        assert_eq!(h.differences(&other), ["experiment", "rate"]);
+        assert!(h.describe().contains("1000 Hz"), "{}", h.describe());
+        assert!(h.describe().contains("7 DOF"));
+        assert_ne!(experiment_hash("a"), experiment_hash("b"));
     }
 
     #[test]

@@ -45,11 +45,13 @@ pub mod waiting;
 mod tests;
 
 pub use messages::{
-    CommandMsg, DofError, MAX_DOF, StateMsg, command_flags, copy_into, copy_out, state_flags,
+    CommandMsg, DofError, Handshake, MAX_DOF, StateMsg, command_flags, copy_into, copy_out,
+    experiment_hash, state_flags,
 };
 pub use services::{
-    CleanupReport, CommandPublisher, CommandSubscriber, Endpoint, EndpointBuilder, IpcError,
-    ServiceNames, StatePublisher, StateSubscriber, validate_experiment_name,
+    CleanupReport, CommandPublisher, CommandSubscriber, Endpoint, EndpointBuilder, IpcError, Peer,
+    PeerMonitor, ServiceNames, StatePublisher, StateSubscriber, existing_services,
+    validate_experiment_name,
 };
 pub use telemetry::{
     ControllerRecord, Overflow, PlantRecord, ReportMsg, Source, TelemetryOptions, TelemetryPipe,

@@ -5,7 +5,7 @@
 //! | service                          | pattern    | content                      |
 //! |----------------------------------|------------|------------------------------|
 //! | `torqueloop/<exp>/state`         | blackboard | newest [`StateMsg`]          |
-//! | `torqueloop/<exp>/command`       | blackboard | newest [`CommandMsg`]        |
+//! | `torqueloop/<exp>/command`       | blackboard | newest [`CommandMsg`] per entry ([`COMMAND_SLOTS`]) |
 //! | `torqueloop/<exp>/state_event`   | event      | "new state" wake-ups         |
 //! | `torqueloop/<exp>/command_event` | event      | "new command" wake-ups       |
 //! | `torqueloop/<exp>/log/plant`     | pub-sub    | every plant tick (recorder)  |
@@ -38,7 +38,14 @@
 //!
 //! The blackboard has exactly one writer: a second plant (or controller) for
 //! the same experiment is refused with [`IpcError::WriterExists`] — two
-//! clock masters would be a configuration error anyway.
+//! clock masters would be a configuration error anyway. The writer of a
+//! process that died is removed by dead-node cleanup (every [`Endpoint`]
+//! does it on creation, and retries once when it finds the writer taken),
+//! so a controller started after a killed one attaches; it writes another
+//! entry of the command blackboard (see [`COMMAND_SLOTS`]).
+//!
+//! Dead peers are found by [`PeerMonitor`], a helper thread that polls
+//! iceoryx2's node states off the real-time path.
 //!
 //! The event services only wake a peer that blocks in
 //! [`WaitStrategy::Event`]; notifying costs no syscall while the peer does
@@ -60,7 +67,7 @@ use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::reader::{EntryHandle, Reader};
-use iceoryx2::port::writer::{EntryHandleMut, Writer, WriterCreateError};
+use iceoryx2::port::writer::{EntryHandleMut, EntryHandleMutError, Writer, WriterCreateError};
 use iceoryx2::prelude::PortFactory as _;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
@@ -98,9 +105,24 @@ pub const EVENT_PEER_LEFT: usize = 2;
 pub const EVENT_PEER_DEAD: usize = 3;
 const EVENT_ID_MAX: usize = 7;
 
+/// How long dead-node cleanup waits for another process that is cleaning
+/// the same dead node.
+pub const CLEANUP_WAIT: Duration = Duration::from_millis(500);
+
 /// Blackboard key of the single entry of each data service.
 pub(super) type Key = u32;
 pub(super) const ENTRY: Key = 0;
+
+/// Entries (keys `0 .. COMMAND_SLOTS`) of the command blackboard.
+///
+/// Why more than one: in iceoryx2 0.10 a blackboard entry stays claimed by
+/// its writer's entry handle in shared memory, and dead-node cleanup does
+/// not release it — a controller killed with SIGKILL leaves its entry
+/// unusable for as long as the service exists (the plant keeps it open).
+/// So each controller claims the first free entry, and the plant reads the
+/// one that changes; a run survives `COMMAND_SLOTS − 1` killed controllers.
+/// A cleanly exiting controller releases its entry.
+pub const COMMAND_SLOTS: usize = 8;
 
 /// Identifies one published value: the writer's `epoch` (its creation time,
 /// `CLOCK_MONOTONIC` ns, so a restarted writer never repeats an old pair)
@@ -148,6 +170,17 @@ pub enum IpcError {
     WriterExists {
         /// The service name.
         service: String,
+    },
+    /// Every entry of the command blackboard is held by a controller that
+    /// died while the service stayed open (see [`COMMAND_SLOTS`]).
+    #[error(
+        "{service}: all {slots} command entries are held by controllers that died while the plant kept the service open; restart the plant"
+    )]
+    SlotsExhausted {
+        /// The service name.
+        service: String,
+        /// [`COMMAND_SLOTS`].
+        slots: usize,
     },
     /// Creating the node, a service or a port failed.
     #[error("iceoryx2: {what} failed: {cause}")]
@@ -262,6 +295,19 @@ pub(super) fn open_or_create_blackboard<V: ZeroCopySend + Copy + core::fmt::Debu
     name: &str,
     initial: V,
 ) -> Result<BlackboardFactory<Svc, Key>, IpcError> {
+    open_or_create_blackboard_with(node, name, initial, 1)
+}
+
+/// [`open_or_create_blackboard`] with `entries` keys `0 .. entries`, all
+/// starting at `initial`.
+pub(super) fn open_or_create_blackboard_with<
+    V: ZeroCopySend + Copy + core::fmt::Debug + 'static,
+>(
+    node: &Node<Svc>,
+    name: &str,
+    initial: V,
+    entries: usize,
+) -> Result<BlackboardFactory<Svc, Key>, IpcError> {
     let sname = service_name(name)?;
     let mut last_error = String::new();
     // Races (both peers creating at once, the last user closing it while we
@@ -287,14 +333,15 @@ pub(super) fn open_or_create_blackboard<V: ZeroCopySend + Copy + core::fmt::Debu
             }
             Err(e) => return Err(setup_err(format!("opening service {name}"), e)),
         }
-        match node
+        let mut creator = node
             .service_builder(&sname)
             .blackboard_creator::<Key>()
             .max_readers(MAX_READERS)
-            .max_nodes(MAX_NODES)
-            .add::<V>(ENTRY, initial)
-            .create()
-        {
+            .max_nodes(MAX_NODES);
+        for key in 0..entries.max(1) {
+            creator = creator.add::<V>(key as Key, initial);
+        }
+        match creator.create() {
             Ok(f) => return Ok(f),
             Err(
                 e @ (BlackboardCreateError::AlreadyExists
@@ -347,7 +394,10 @@ impl EndpointBuilder {
             .config(&config)
             .create::<Svc>()
             .map_err(|e| setup_err("node creation", e))?;
-        let state = node.try_cleanup_dead_nodes();
+        // Blocking (bounded): when several processes of a run start at once
+        // after a crash, one of them cleans a dead node while the others
+        // wait for it, instead of skipping it and then finding its writer.
+        let state = node.blocking_cleanup_dead_nodes(CLEANUP_WAIT);
         let startup_cleanup = CleanupReport {
             cleaned: state.cleanups,
             failed: state.failed_cleanups,
@@ -361,13 +411,14 @@ impl EndpointBuilder {
                 msg: StateMsg::zeroed(),
             },
         )?;
-        let command_service = open_or_create_blackboard(
+        let command_service = open_or_create_blackboard_with(
             &node,
             &names.command,
             CommandSlot {
                 generation: Generation::default(),
                 msg: CommandMsg::zeroed(),
             },
+            COMMAND_SLOTS,
         )?;
 
         let event_service = |name: &str| -> Result<EventFactory<Svc>, IpcError> {
@@ -533,12 +584,25 @@ impl Endpoint {
         factory: &BlackboardFactory<Svc, Key>,
         service: &str,
     ) -> Result<Writer<Svc, Key>, IpcError> {
-        factory.writer_builder().create().map_err(|e| match e {
-            WriterCreateError::ExceedsMaxSupportedWriters => IpcError::WriterExists {
-                service: service.to_string(),
-            },
-            e => setup_err(format!("writer on {service}"), e),
-        })
+        let mut cleaned = false;
+        loop {
+            match factory.writer_builder().create() {
+                Ok(w) => return Ok(w),
+                // The one writer may belong to a process that died a moment
+                // ago (a killed controller being replaced): remove dead
+                // nodes once and try again.
+                Err(WriterCreateError::ExceedsMaxSupportedWriters) if !cleaned => {
+                    cleaned = true;
+                    let _ = factory.blocking_cleanup_dead_nodes(CLEANUP_WAIT);
+                }
+                Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
+                    return Err(IpcError::WriterExists {
+                        service: service.to_string(),
+                    });
+                }
+                Err(e) => return Err(setup_err(format!("writer on {service}"), e)),
+            }
+        }
     }
 
     fn reader(
@@ -591,11 +655,26 @@ impl Endpoint {
     }
 
     /// Publisher of commands (the controller). At most one per experiment.
+    /// It claims the first free entry of the command blackboard (see
+    /// [`COMMAND_SLOTS`]).
     pub fn command_publisher(&self) -> Result<CommandPublisher, IpcError> {
         let writer = self.writer(&self.command_service, &self.names.command)?;
-        let entry = writer
-            .entry::<CommandSlot>(&ENTRY)
-            .map_err(|e| setup_err("command entry", e))?;
+        let mut claimed = None;
+        for key in 0..COMMAND_SLOTS as Key {
+            match writer.entry::<CommandSlot>(&key) {
+                Ok(e) => {
+                    claimed = Some(e);
+                    break;
+                }
+                // held by a dead controller's handle
+                Err(EntryHandleMutError::HandleAlreadyExists) => {}
+                Err(e) => return Err(setup_err("command entry", e)),
+            }
+        }
+        let entry = claimed.ok_or_else(|| IpcError::SlotsExhausted {
+            service: self.names.command.clone(),
+            slots: COMMAND_SLOTS,
+        })?;
         Ok(CommandPublisher {
             entry,
             _writer: writer,
@@ -606,21 +685,29 @@ impl Endpoint {
         })
     }
 
-    /// Subscriber of commands (the plant, recorders).
+    /// Subscriber of commands (the plant, recorders): reads every entry of
+    /// the command blackboard (see [`COMMAND_SLOTS`]).
     pub fn command_subscriber(&self) -> Result<CommandSubscriber, IpcError> {
         let reader = self.reader(&self.command_service, &self.names.command)?;
-        let entry = reader
-            .entry::<CommandSlot>(&ENTRY)
-            .map_err(|e| setup_err("command entry", e))?;
-        // A command that is already there answers a state of somebody else's
-        // past: never take it as new.
-        let baseline = entry.get().generation;
+        let mut entries = Vec::with_capacity(COMMAND_SLOTS);
+        let mut last = Vec::with_capacity(COMMAND_SLOTS);
+        for key in 0..COMMAND_SLOTS as Key {
+            let e = reader
+                .entry::<CommandSlot>(&key)
+                .map_err(|e| setup_err("command entry", e))?;
+            // A command that is already there answers a state of somebody
+            // else's past: never take it as new.
+            last.push(Cell::new(e.get().generation));
+            entries.push(e);
+        }
         Ok(CommandSubscriber {
-            entry,
+            entries,
+            last,
+            active: Cell::new(0),
             _reader: reader,
             listener: self.listener(&self.command_event, "command")?,
             stop: self.stop.clone(),
-            stats: SubscriberStats::starting_after(baseline),
+            stats: SubscriberStats::default(),
         })
     }
 
@@ -887,33 +974,144 @@ impl StateSubscriber {
 }
 
 /// Receives [`CommandMsg`]s (the plant; also recorders).
+///
+/// It reads the entry the current controller writes first and looks at the
+/// other [`COMMAND_SLOTS`] entries only when that one has nothing new (a
+/// controller that replaced a dead one writes another entry): one
+/// lock-free copy out of shared memory per tick in the normal case.
 pub struct CommandSubscriber {
-    entry: EntryHandle<Svc, Key, CommandSlot>,
+    entries: Vec<EntryHandle<Svc, Key, CommandSlot>>,
+    /// Generation last taken (or the baseline) per entry.
+    last: Vec<Cell<Generation>>,
+    /// The entry that yielded the last new command.
+    active: Cell<usize>,
     _reader: Reader<Svc, Key>,
     listener: Option<Listener<Svc>>,
     stop: StopToken,
     stats: SubscriberStats,
 }
 
-subscriber_common!(CommandSubscriber, CommandMsg, CommandSlot);
+impl core::fmt::Debug for CommandSubscriber {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("CommandSubscriber")
+            .field("events", &self.listener.is_some())
+            .field("active", &self.active.get())
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
 
 impl CommandSubscriber {
+    /// The value of entry `i` if it is new (and account for what was
+    /// missed in between).
+    #[inline]
+    fn new_in(&self, i: usize) -> Option<CommandMsg> {
+        let slot = *self.entries[i].get();
+        let g = slot.generation;
+        let last = self.last[i].get();
+        if g == last || g.count == 0 {
+            return None;
+        }
+        let skipped = if g.epoch == last.epoch {
+            g.count.saturating_sub(last.count + 1)
+        } else {
+            g.count - 1
+        };
+        self.last[i].set(g);
+        self.stats.last_skipped.set(skipped);
+        bump(&self.stats.skipped, skipped);
+        Some(slot.msg)
+    }
+
+    /// Calls `f` with each new value, the active entry first, until it
+    /// returns `Some`. Real-time safe.
+    #[inline]
+    fn scan<T>(&self, mut f: impl FnMut(CommandMsg) -> Option<T>) -> Option<T> {
+        let a = self.active.get();
+        if let Some(m) = self.new_in(a)
+            && let Some(t) = f(m)
+        {
+            return Some(t);
+        }
+        for i in (0..self.entries.len()).filter(|&i| i != a) {
+            if let Some(m) = self.new_in(i) {
+                self.active.set(i);
+                if let Some(t) = f(m) {
+                    return Some(t);
+                }
+            }
+        }
+        None
+    }
+
+    /// The newest message not returned before, if any. Real-time safe.
+    #[inline]
+    pub fn try_latest(&self) -> Option<CommandMsg> {
+        let m = self.scan(Some);
+        if m.is_some() {
+            bump(&self.stats.received, 1);
+        }
+        m
+    }
+
+    /// The current value of the most recent writer whether new or not
+    /// (`None` before the first publish); does not count as received.
+    #[inline]
+    pub fn peek(&self) -> Option<CommandMsg> {
+        self.entries
+            .iter()
+            .map(|e| *e.get())
+            .filter(|s| s.generation.count != 0)
+            .max_by_key(|s| (s.generation.epoch, s.generation.count))
+            .map(|s| s.msg)
+    }
+
     /// The newest command if it is new and answers state `seq`. A new
     /// command answering any other state is stale: it is consumed and
     /// counted by [`ignored`](Self::ignored). Real-time safe.
     #[inline]
     pub fn try_receive_answer(&self, seq: u64) -> Option<CommandMsg> {
-        let slot = self.slot();
-        if !self.stats.take(slot.generation) {
-            return None;
-        }
-        if slot.msg.answers_seq == seq {
-            bump(&self.stats.received, 1);
-            Some(slot.msg)
-        } else {
-            bump(&self.stats.ignored, 1);
-            None
-        }
+        self.scan(|m| {
+            if m.answers_seq == seq {
+                bump(&self.stats.received, 1);
+                Some(m)
+            } else {
+                bump(&self.stats.ignored, 1);
+                None
+            }
+        })
+    }
+
+    /// Messages returned so far.
+    pub fn received(&self) -> u64 {
+        self.stats.received.get()
+    }
+
+    /// Messages the publisher wrote between the last two values this
+    /// subscriber took (0 = it saw every one).
+    pub fn last_skipped(&self) -> u64 {
+        self.stats.last_skipped.get()
+    }
+
+    /// Total messages missed.
+    pub fn skipped(&self) -> u64 {
+        self.stats.skipped.get()
+    }
+
+    /// "Peer left" / "peer died" events seen by this subscriber's listener
+    /// (only drained during `Event` waits).
+    pub fn peer_gone_events(&self) -> u64 {
+        self.stats.peer_gone.get()
+    }
+
+    /// True if this subscriber has an event listener.
+    pub fn has_events(&self) -> bool {
+        self.listener.is_some()
+    }
+
+    /// The command entry the last new command came from.
+    pub fn active_entry(&self) -> usize {
+        self.active.get()
     }
 
     /// New commands dropped by [`try_receive_answer`](Self::try_receive_answer)
@@ -956,4 +1154,319 @@ impl CommandSubscriber {
         let now = now_ns();
         self.wait_for_answer(seq, strategy, now, now.saturating_add(timeout_ns))
     }
+}
+
+/// The peer a [`PeerMonitor`] watches: the one writer of a data service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    /// The plant (writer of `state`), watched by the controller.
+    Plant,
+    /// The controller (writer of `command`), watched by the plant.
+    Controller,
+}
+
+impl Peer {
+    pub fn name(self) -> &'static str {
+        match self {
+            Peer::Plant => "plant",
+            Peer::Controller => "controller",
+        }
+    }
+}
+
+#[derive(Debug, Default)]
+struct MonitorShared {
+    quit: std::sync::atomic::AtomicBool,
+    deaths: std::sync::atomic::AtomicU64,
+    departures: std::sync::atomic::AtomicU64,
+    writers: std::sync::atomic::AtomicU64,
+    polls: std::sync::atomic::AtomicU64,
+    last_death_ns: std::sync::atomic::AtomicU64,
+}
+
+/// Dead-node detection of the peer, off the real-time path.
+///
+/// A helper thread (`SCHED_OTHER`, unpinned: spawn it *before* applying the
+/// real-time settings) with its own iceoryx2 node polls, every `interval`,
+/// the nodes registered on the peer's data service. When the node holding
+/// the service's writer is dead (its process is gone — iceoryx2 sees the
+/// node's monitoring lock released), it counts a death, requests the
+/// optional [`StopToken`] and removes the dead node's resources, so that a
+/// restarted peer can create its writer again. A writer that disappears
+/// without dying (the peer exited) counts as a departure.
+///
+/// The loop reads the counters with one relaxed atomic load each: no
+/// allocation, no lock, no syscall. Listing nodes and cleaning them up is
+/// neither (it reads files and allocates), which is why it lives here.
+pub struct PeerMonitor {
+    shared: std::sync::Arc<MonitorShared>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    peer: Peer,
+}
+
+impl core::fmt::Debug for PeerMonitor {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("PeerMonitor")
+            .field("peer", &self.peer)
+            .field("deaths", &self.deaths())
+            .field("departures", &self.departures())
+            .field("writers", &self.writers())
+            .finish()
+    }
+}
+
+impl PeerMonitor {
+    /// Start watching `peer` of `experiment`. `on_loss` is stopped when the
+    /// peer dies or leaves (the controller uses it to end its wait at once).
+    /// Not real-time safe.
+    pub fn spawn(
+        experiment: &str,
+        peer: Peer,
+        interval: Duration,
+        on_loss: Option<StopToken>,
+    ) -> Result<Self, IpcError> {
+        use std::sync::atomic::Ordering::Relaxed;
+        let names = ServiceNames::for_experiment(experiment)?;
+        let shared = std::sync::Arc::new(MonitorShared::default());
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), IpcError>>();
+        let sh = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name(format!("{}-monitor", peer.name()))
+            .spawn(move || {
+                let setup = || -> Result<_, IpcError> {
+                    let node_name = NodeName::new(&format!("{}-monitor", peer.name()))
+                        .map_err(|e| setup_err("monitor node name", e))?;
+                    let mut config = iceoryx2::config::Config::global_config().clone();
+                    config.global.node.cleanup_dead_nodes_on_creation = false;
+                    let node = NodeBuilder::new()
+                        .name(&node_name)
+                        .config(&config)
+                        .create::<Svc>()
+                        .map_err(|e| setup_err("monitor node creation", e))?;
+                    let factory = match peer {
+                        Peer::Plant => open_or_create_blackboard(
+                            &node,
+                            &names.state,
+                            StateSlot {
+                                generation: Generation::default(),
+                                msg: StateMsg::zeroed(),
+                            },
+                        )?,
+                        Peer::Controller => open_or_create_blackboard_with(
+                            &node,
+                            &names.command,
+                            CommandSlot {
+                                generation: Generation::default(),
+                                msg: CommandMsg::zeroed(),
+                            },
+                            COMMAND_SLOTS,
+                        )?,
+                    };
+                    Ok((node, factory))
+                };
+                let (_node, factory) = match setup() {
+                    Ok(v) => {
+                        let _ = ready_tx.send(Ok(()));
+                        v
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                let mut writer_nodes = Vec::with_capacity(4);
+                let mut prev_nodes = Vec::with_capacity(4);
+                // The writer node whose death was counted last.
+                let mut counted: Option<iceoryx2::identifiers::UniqueNodeId> = None;
+                let mut last_full: Option<std::time::Instant> = None;
+                while !sh.quit.load(Relaxed) {
+                    writer_nodes.clear();
+                    factory.dynamic_config().list_writers(|w| {
+                        writer_nodes.push(w.node_id);
+                        iceoryx2::prelude::CallbackProgression::Continue
+                    });
+                    let mut death = |id: iceoryx2::identifiers::UniqueNodeId| {
+                        if counted != Some(id) {
+                            counted = Some(id);
+                            sh.last_death_ns.store(now_ns(), Relaxed);
+                            sh.deaths.fetch_add(1, Relaxed);
+                            if let Some(t) = &on_loss {
+                                t.request_stop();
+                            }
+                        }
+                    };
+                    // Cheap and early: the writer's process is exiting (the
+                    // kernel tears down a large mlock'ed process for tens of
+                    // ms before its iceoryx2 node looks dead), a zombie or
+                    // gone — with its writer still registered, so it did not
+                    // exit cleanly.
+                    let exiting = writer_nodes.iter().copied().find(|id| {
+                        id.pid::<Svc>()
+                            .is_ok_and(|p| !process_running(p.value() as libc::pid_t))
+                    });
+                    if let Some(id) = exiting {
+                        death(id);
+                    }
+                    // iceoryx2's dead-node detection: confirms, and its
+                    // cleanup frees the writer for a restarted peer (and
+                    // tells the listeners, EVENT_PEER_DEAD). At once for an
+                    // exiting process, else at a low rate as a backstop.
+                    let full_due =
+                        last_full.is_none_or(|t| t.elapsed() >= MONITOR_FULL_CHECK_EVERY);
+                    if exiting.is_some() || full_due {
+                        last_full = Some(std::time::Instant::now());
+                        let mut dead = None;
+                        let _ = factory.nodes(|state| {
+                            if let iceoryx2::node::NodeState::Dead(view) = &state {
+                                use iceoryx2::node::NodeView as _;
+                                if writer_nodes.contains(view.id()) {
+                                    dead = Some(*view.id());
+                                }
+                            }
+                            iceoryx2::prelude::CallbackProgression::Continue
+                        });
+                        if let Some(id) = dead {
+                            death(id);
+                            let _ = factory.try_cleanup_dead_nodes();
+                        }
+                    }
+                    let writers = factory.dynamic_config().number_of_writers() as u64;
+                    if writers == 0
+                        && !prev_nodes.is_empty()
+                        && !counted.is_some_and(|c| prev_nodes.contains(&c))
+                    {
+                        sh.departures.fetch_add(1, Relaxed);
+                        if let Some(t) = &on_loss {
+                            t.request_stop();
+                        }
+                    }
+                    prev_nodes.clear();
+                    prev_nodes.extend(writer_nodes.iter().copied());
+                    sh.writers.store(writers, Relaxed);
+                    sh.polls.fetch_add(1, Relaxed);
+                    std::thread::sleep(interval);
+                }
+            })
+            .map_err(|e| setup_err("spawning the monitor thread", e))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Self {
+                shared,
+                thread: Some(thread),
+                peer,
+            }),
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                Err(e)
+            }
+            Err(e) => {
+                let _ = thread.join();
+                Err(setup_err("monitor thread start", e))
+            }
+        }
+    }
+
+    /// The watched peer.
+    pub fn peer(&self) -> Peer {
+        self.peer
+    }
+
+    /// Deaths of the peer seen so far. Real-time safe (one atomic load).
+    #[inline]
+    pub fn deaths(&self) -> u64 {
+        self.shared
+            .deaths
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Times the peer's writer went away without a death (it exited).
+    /// Real-time safe.
+    #[inline]
+    pub fn departures(&self) -> u64 {
+        self.shared
+            .departures
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Writers on the peer's service at the last poll. Real-time safe.
+    #[inline]
+    pub fn writers(&self) -> u64 {
+        self.shared
+            .writers
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Polls done so far.
+    pub fn polls(&self) -> u64 {
+        self.shared.polls.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// `CLOCK_MONOTONIC` ns of the last death seen (0 = none).
+    pub fn last_death_ns(&self) -> u64 {
+        self.shared
+            .last_death_ns
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+impl Drop for PeerMonitor {
+    fn drop(&mut self) {
+        self.shared
+            .quit
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A [`PeerMonitor`] asks iceoryx2 about the peer's node this often even
+/// when its process looks alive.
+pub const MONITOR_FULL_CHECK_EVERY: Duration = Duration::from_millis(100);
+
+/// The process `pid` exists and is neither exiting nor a zombie
+/// (`/proc/<pid>/stat`: state not `Z`/`X`, flags without `PF_EXITING`).
+fn process_running(pid: libc::pid_t) -> bool {
+    const PF_EXITING: u64 = 0x4;
+    // SAFETY: kill with signal 0 only checks for existence and permission.
+    let r = unsafe { libc::kill(pid, 0) };
+    if r != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH) {
+        return false;
+    }
+    let Ok(stat) = std::fs::read(format!("/proc/{pid}/stat")) else {
+        return r == 0;
+    };
+    // `pid (comm) S ppid pgrp session tty_nr tpgid flags ...`: the fields
+    // after the last ')'.
+    let Some(close) = stat.iter().rposition(|&b| b == b')') else {
+        return true;
+    };
+    let rest = String::from_utf8_lossy(&stat[close + 1..]);
+    let mut fields = rest.split_ascii_whitespace();
+    let state = fields.next().unwrap_or("R");
+    let flags = fields
+        .nth(5)
+        .and_then(|f| f.parse::<u64>().ok())
+        .unwrap_or(0);
+    !(state == "Z" || state == "X" || flags & PF_EXITING != 0)
+}
+
+/// The iceoryx2 services of `experiment` that exist on this machine
+/// (`torqueloop/<experiment>/…`), e.g. to check that a run left nothing
+/// behind. A service exists while any node — alive, or dead and not yet
+/// cleaned up — is attached to it. Not real-time safe.
+pub fn existing_services(experiment: &str) -> Result<Vec<String>, IpcError> {
+    use iceoryx2::service::Service as _;
+    validate_experiment_name(experiment)?;
+    let prefix = format!("{SERVICE_PREFIX}/{experiment}/");
+    let mut out = Vec::new();
+    Svc::list(iceoryx2::config::Config::global_config(), |details| {
+        let name = details.static_details.name().as_str();
+        if name.starts_with(&prefix) {
+            out.push(name.to_string());
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| setup_err("listing services", e))?;
+    out.sort();
+    Ok(out)
 }

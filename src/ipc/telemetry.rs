@@ -113,7 +113,7 @@ pub const NO_COMMAND: u64 = u64::MAX;
 ///
 /// `state.seq = k` is the state published at the end of the tick (state 0,
 /// published before the first tick, has all timing fields 0). Plain old
-/// data without padding (368 bytes).
+/// data without padding (392 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("torqueloop::PlantRecord")]
@@ -137,8 +137,36 @@ pub struct PlantRecord {
     /// 1 if the tick had no fresh command (missed deadline of the
     /// controller), else 0.
     pub missed: u32,
-    /// Plant event bits of this tick (reserved for safe-mode transitions).
+    /// [`plant_events`] bits of this tick (safe-mode transitions and
+    /// their reason, rejected commands, a dead controller).
     pub events: u32,
+}
+
+/// Bits of [`PlantRecord::events`]: what the plant's safety logic did in a
+/// tick. Bits 8–15 hold the [`SafeReason`](crate::process::core::SafeReason)
+/// code of the current safe-mode episode (0 outside safe mode).
+pub mod plant_events {
+    /// The plant entered safe mode in this tick.
+    pub const SAFE_ENTER: u32 = 1 << 0;
+    /// The plant left safe mode in this tick (control resumed).
+    pub const SAFE_EXIT: u32 = 1 << 1;
+    /// Dead-node detection found the controller's process dead.
+    pub const CONTROLLER_DEAD: u32 = 1 << 2;
+    /// The fresh command held a NaN or infinity (rejected).
+    pub const REJECTED_NON_FINITE: u32 = 1 << 3;
+    /// The fresh command's torque was far beyond the effort limits (rejected).
+    pub const REJECTED_OUT_OF_RANGE: u32 = 1 << 4;
+    /// A joint moved faster than its velocity limit.
+    pub const VELOCITY_LIMIT: u32 = 1 << 5;
+    /// Shift of the safe-mode reason code.
+    pub const REASON_SHIFT: u32 = 8;
+    /// Mask of the safe-mode reason code (after shifting).
+    pub const REASON_MASK: u32 = 0xff;
+
+    /// The reason code in `events` (0 = not in safe mode).
+    pub fn reason_code(events: u32) -> u32 {
+        (events >> REASON_SHIFT) & REASON_MASK
+    }
 }
 
 impl PlantRecord {
@@ -819,7 +847,8 @@ fn forward<R: LogRecord>(
     // publisher is gone: wait until the recorder says it has everything.
     if service.dynamic_config().number_of_subscribers() > 0 {
         let t0 = Instant::now();
-        while t0.elapsed() < ACK_TIMEOUT {
+        // A recorder that leaves (stopped by a signal) will not acknowledge.
+        while t0.elapsed() < ACK_TIMEOUT && service.dynamic_config().number_of_subscribers() > 0 {
             if ack
                 .0
                 .get()
@@ -961,6 +990,17 @@ impl TelemetrySubscriber {
             controller,
             reports,
         })
+    }
+
+    /// Remove the resources of dead nodes (e.g. a killed plant's log
+    /// publisher, which would otherwise stay registered). Not real-time
+    /// safe.
+    pub fn cleanup_dead_nodes(&self) -> super::CleanupReport {
+        let s = self._node.try_cleanup_dead_nodes();
+        super::CleanupReport {
+            cleaned: s.cleanups,
+            failed: s.failed_cleanups,
+        }
     }
 
     /// Publishers currently attached (plant log, controller log).

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Barrier};
 use std::thread;
 
-use super::services::{SERVICE_PREFIX, ServiceNames};
+use super::services::{COMMAND_SLOTS, SERVICE_PREFIX, ServiceNames};
 use super::*;
 use crate::rt::{WaitStrategy, now_ns};
 
@@ -327,4 +327,77 @@ fn endpoint_installs_termination_handler() {
     assert!(termination::termination_handler_installed());
     // Never set by the tests (it is process-wide).
     assert!(!termination_requested());
+}
+
+#[test]
+fn monitor_sees_the_peer_come_and_leave() {
+    let exp = experiment("monitor");
+    let ep = endpoint(&exp, "controller");
+    let token = ep.stop_token();
+    let monitor = PeerMonitor::spawn(
+        &exp,
+        Peer::Plant,
+        std::time::Duration::from_millis(1),
+        Some(token.clone()),
+    )
+    .unwrap();
+    let wait = |f: &dyn Fn() -> bool| {
+        let t0 = now_ns();
+        while !f() && now_ns() - t0 < 5 * S {
+            thread::sleep(std::time::Duration::from_millis(1));
+        }
+        f()
+    };
+    assert_eq!(monitor.writers(), 0);
+    {
+        let plant = endpoint(&exp, "plant");
+        let _states = plant.state_publisher().unwrap();
+        assert!(wait(&|| monitor.writers() == 1));
+        assert!(!token.is_stop_requested());
+    }
+    // The plant left cleanly: a departure, not a death; the wait is ended.
+    assert!(wait(&|| monitor.departures() == 1));
+    assert_eq!(monitor.deaths(), 0);
+    assert!(token.is_stop_requested());
+    assert!(monitor.polls() > 0);
+}
+
+#[test]
+fn existing_services_lists_what_an_experiment_holds() {
+    let exp = experiment("exist");
+    assert!(existing_services(&exp).unwrap().is_empty());
+    {
+        let _ep = endpoint(&exp, "both");
+        let names = existing_services(&exp).unwrap();
+        for s in ["state", "command", "state_event", "command_event"] {
+            assert!(
+                names.contains(&format!("{SERVICE_PREFIX}/{exp}/{s}")),
+                "{s} in {names:?}"
+            );
+        }
+    }
+    assert!(existing_services(&exp).unwrap().is_empty());
+}
+
+#[test]
+fn commands_are_read_from_whichever_entry_the_controller_holds() {
+    // A controller that exits cleanly releases its entry; the next one
+    // takes the first free entry again and is received.
+    let exp = experiment("entries");
+    let plant = endpoint(&exp, "plant");
+    let commands = plant.command_subscriber().unwrap();
+    for round in 0..3u64 {
+        let ctrl = endpoint(&exp, "controller");
+        let p = ctrl.command_publisher().unwrap();
+        let mut c = CommandMsg::with_dof(1).unwrap();
+        c.answers_seq = round;
+        p.publish(&c).unwrap();
+        assert_eq!(
+            commands.try_receive_answer(round).map(|c| c.answers_seq),
+            Some(round)
+        );
+        assert_eq!(commands.active_entry(), 0);
+    }
+    assert_eq!(commands.received(), 3);
+    assert!(COMMAND_SLOTS >= 2);
 }

@@ -9,11 +9,152 @@
 use nalgebra::{DVector, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use crate::config::Experiment;
+use crate::config::{Experiment, Reaction, Resume, Safety};
 use crate::control::{self, ControlOutput, Controller};
 use crate::dynamics::{self, Data, ik::rotation_log};
-use crate::ipc::{CommandMsg, StateMsg, command_flags, state_flags};
+use crate::ipc::telemetry::plant_events;
+use crate::ipc::{CommandMsg, Handshake, StateMsg, command_flags, experiment_hash, state_flags};
 use crate::sim::Plant;
+
+/// A commanded torque beyond this multiple of a joint's effort limit is
+/// *out of range*: not a controller pushing against saturation (the plant
+/// clips that to the limit) but a clearly wrong command, rejected like a
+/// NaN. Joints without an effort limit are never out of range.
+pub const OUT_OF_RANGE_FACTOR: f64 = 2.0;
+
+/// Why the plant entered safe mode. The code is what
+/// [`plant_events`] bits 8–15 carry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeReason {
+    /// `watchdog_ticks` consecutive ticks without a command answering the
+    /// previous state.
+    Watchdog = 1,
+    /// A command held a NaN or infinity.
+    NonFinite = 2,
+    /// A command's torque exceeded [`OUT_OF_RANGE_FACTOR`] × the effort
+    /// limit.
+    OutOfRange = 3,
+    /// A joint moved faster than its model velocity limit.
+    VelocityLimit = 4,
+    /// Dead-node detection found the controller's process dead.
+    ControllerDead = 5,
+}
+
+impl SafeReason {
+    pub const ALL: [SafeReason; 5] = [
+        SafeReason::Watchdog,
+        SafeReason::NonFinite,
+        SafeReason::OutOfRange,
+        SafeReason::VelocityLimit,
+        SafeReason::ControllerDead,
+    ];
+
+    /// The code carried in the telemetry event bits.
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.code() == code)
+    }
+
+    /// `watchdog`, `non_finite`, `out_of_range`, `velocity_limit`,
+    /// `controller_dead`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SafeReason::Watchdog => "watchdog",
+            SafeReason::NonFinite => "non_finite",
+            SafeReason::OutOfRange => "out_of_range",
+            SafeReason::VelocityLimit => "velocity_limit",
+            SafeReason::ControllerDead => "controller_dead",
+        }
+    }
+
+    /// One line for people.
+    pub fn describe(self) -> &'static str {
+        match self {
+            SafeReason::Watchdog => {
+                "no command answered the previous state for watchdog_ticks ticks"
+            }
+            SafeReason::NonFinite => "a command held a NaN or infinite torque",
+            SafeReason::OutOfRange => "a command's torque exceeded twice the joint's effort limit",
+            SafeReason::VelocityLimit => "a joint exceeded its velocity limit",
+            SafeReason::ControllerDead => {
+                "the controller's process died (iceoryx2 dead-node detection)"
+            }
+        }
+    }
+}
+
+/// The plant's safety state machine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SafetyState {
+    /// Commands are applied.
+    Normal,
+    /// Commands are ignored and the reaction torque is applied, since tick
+    /// `since_tick`; `good` consecutive good commands have arrived (for
+    /// [`Resume::Auto`]).
+    Safe {
+        reason: SafeReason,
+        since_tick: u64,
+        good: u32,
+    },
+}
+
+/// Safe-mode entries per reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SafeModeReasons {
+    pub watchdog: u64,
+    pub non_finite: u64,
+    pub out_of_range: u64,
+    pub velocity_limit: u64,
+    pub controller_dead: u64,
+}
+
+impl SafeModeReasons {
+    fn bump(&mut self, r: SafeReason) {
+        *match r {
+            SafeReason::Watchdog => &mut self.watchdog,
+            SafeReason::NonFinite => &mut self.non_finite,
+            SafeReason::OutOfRange => &mut self.out_of_range,
+            SafeReason::VelocityLimit => &mut self.velocity_limit,
+            SafeReason::ControllerDead => &mut self.controller_dead,
+        } += 1;
+    }
+
+    /// `2 watchdog, 1 controller_dead` (reasons with entries), or `none`.
+    pub fn describe(&self) -> String {
+        let parts: Vec<String> = [
+            (self.watchdog, SafeReason::Watchdog),
+            (self.non_finite, SafeReason::NonFinite),
+            (self.out_of_range, SafeReason::OutOfRange),
+            (self.velocity_limit, SafeReason::VelocityLimit),
+            (self.controller_dead, SafeReason::ControllerDead),
+        ]
+        .iter()
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, r)| format!("{n} {}", r.name()))
+        .collect();
+        if parts.is_empty() {
+            "none".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+/// The handshake a plant of `exp` publishes and a controller of `exp`
+/// expects: experiment name, rate, DOF and the fingerprint of the *plant's*
+/// model as the experiment defines it.
+pub fn handshake_of(exp: &Experiment) -> Handshake {
+    Handshake {
+        experiment_hash: experiment_hash(&exp.name),
+        period_ns: exp.period_ns,
+        dof: exp.plant_model.dof() as u32,
+        model_fingerprint: exp.plant_model.fingerprint(),
+    }
+}
 
 /// Running tracking-error statistics (RMS, max, final) from the commands'
 /// references against the plant's own state, after `skip_until` seconds.
@@ -105,23 +246,73 @@ pub struct Summary {
     /// Seconds excluded from the error statistics at the start.
     pub skip_transient_s: f64,
     pub final_q: Vec<f64>,
+    /// Commands rejected because a torque exceeded
+    /// [`OUT_OF_RANGE_FACTOR`] × its effort limit.
+    pub out_of_range_commands: u64,
+    /// Times the plant entered safe mode, and why.
+    pub safe_mode_entries: u64,
+    pub safe_mode_reasons: SafeModeReasons,
+    /// Ticks spent in safe mode (reaction torque applied).
+    pub safe_mode_ticks: u64,
+    /// Tick of the first entry.
+    pub first_safe_mode_tick: Option<u64>,
+    /// The run ended in safe mode.
+    pub ended_in_safe_mode: bool,
+    /// Deaths of the controller's process seen by dead-node detection.
+    pub controller_deaths: u64,
 }
 
-/// The plant side of the loop.
+/// The plant side of the loop, with its watchdog and safe mode.
+///
+/// Each tick classifies the command: *fresh* (answers the previous state)
+/// or *missed*; a fresh command is *good* when its torques are finite and
+/// within [`OUT_OF_RANGE_FACTOR`] × the effort limits. Then:
+///
+/// ```text
+///            watchdog_ticks consecutive missed | NaN/∞ | out of range
+///            | velocity limit | controller dead
+///   Normal ───────────────────────────────────────────▶ Safe{reason, since}
+///     ▲                                                   │ reaction torque,
+///     └──── resume = "auto": resume_ticks consecutive ────┘ commands ignored
+///           good commands (and no velocity violation)
+/// ```
+///
+/// In `Normal` a good command is applied; a missed one holds the previous
+/// torque (until the watchdog fires). In `Safe` the reaction of
+/// `[safety]` is applied — `damp`: `τ = −D q̇`; `hold`: `g(q) − D q̇` with
+/// the plant's own model; `zero`: nothing — and the state carries
+/// [`state_flags::SAFE_MODE`]. On the tick that completes `resume_ticks`
+/// good commands, that command is applied again. With `resume = "never"`
+/// safe mode lasts until the end.
 pub struct PlantCore {
     plant: Plant,
     period: f64,
     state: StateMsg,
     tau: DVector<f64>,
+    safe_tau: DVector<f64>,
     stats: TrackingStats,
     fk: Data,
     missed: u64,
     saturated: u64,
     non_finite: u64,
+    out_of_range: u64,
     guard: u64,
     last_missed: bool,
     name: String,
     controller: String,
+    safety: Safety,
+    damping: DVector<f64>,
+    /// `OUT_OF_RANGE_FACTOR × effort` per joint (∞ without a limit).
+    torque_bound: DVector<f64>,
+    mode: SafetyState,
+    consecutive_missed: u32,
+    dead_pending: bool,
+    events: u32,
+    safe_entries: u64,
+    safe_reasons: SafeModeReasons,
+    safe_ticks: u64,
+    first_safe: Option<u64>,
+    controller_deaths: u64,
 }
 
 impl PlantCore {
@@ -131,25 +322,71 @@ impl PlantCore {
         let model = exp.plant_model.clone();
         let n = model.dof();
         let fk = Data::new(&model);
+        let torque_bound = DVector::from_iterator(
+            n,
+            model
+                .joints
+                .iter()
+                .map(|j| OUT_OF_RANGE_FACTOR * j.limits.effort),
+        );
         let plant = Plant::new(model, exp.plant, &exp.q0);
+        // One entry per joint (the loader guarantees it; pad rather than
+        // panic on a hand-built experiment).
+        let damping = DVector::from_fn(n, |i, _| exp.safety.damping.get(i).copied().unwrap_or(0.0));
         let mut core = Self {
             plant,
             period: exp.period(),
             state: StateMsg::zeroed(),
             tau: DVector::zeros(n),
+            safe_tau: DVector::zeros(n),
             stats: TrackingStats::new(n, skip_transient),
             fk,
             missed: 0,
             saturated: 0,
             non_finite: 0,
+            out_of_range: 0,
             guard: 0,
             last_missed: false,
             name: exp.name.clone(),
             controller: exp.controller.law().to_string(),
+            safety: exp.safety.clone(),
+            damping,
+            torque_bound,
+            mode: SafetyState::Normal,
+            consecutive_missed: 0,
+            dead_pending: false,
+            events: 0,
+            safe_entries: 0,
+            safe_reasons: SafeModeReasons::default(),
+            safe_ticks: 0,
+            first_safe: None,
+            controller_deaths: 0,
         };
-        core.state.dof = n as u32;
+        core.state.set_handshake(&handshake_of(exp));
         core.write_state(0);
         core
+    }
+
+    /// The safety state machine's current state.
+    pub fn safety_state(&self) -> SafetyState {
+        self.mode
+    }
+
+    /// In safe mode now.
+    pub fn in_safe_mode(&self) -> bool {
+        matches!(self.mode, SafetyState::Safe { .. })
+    }
+
+    /// The [`plant_events`] bits of the last [`tick`](Self::tick).
+    pub fn last_events(&self) -> u32 {
+        self.events
+    }
+
+    /// Dead-node detection found the controller dead: the next tick enters
+    /// safe mode (reason [`SafeReason::ControllerDead`]) unless already
+    /// there. Real-time safe.
+    pub fn controller_died(&mut self) {
+        self.dead_pending = true;
     }
 
     /// The state of the current tick (state 0 before the first `tick`).
@@ -175,32 +412,133 @@ impl PlantCore {
     /// anything else counts as a missed command and the previous torque is
     /// held), integrates one period and returns state k+1 with
     /// `t_pub_ns` stamped.
+    ///
+    /// The watchdog and safe mode run here (see [`PlantCore`]); the events
+    /// of the tick are in [`last_events`](Self::last_events).
     pub fn tick(&mut self, cmd: Option<&CommandMsg>, t_pub_ns: u64) -> &StateMsg {
         let n = self.plant.q.len();
+        let tick = self.state.seq + 1;
         self.last_missed = false;
+        let mut events = 0;
+        // What caused a (re-)entry this tick, most specific first.
+        let mut trigger: Option<SafeReason> = None;
+        let mut good: Option<&CommandMsg> = None;
         match cmd {
             Some(c) if c.answers_seq == self.state.seq && c.dof as usize == n => {
-                self.tau.as_mut_slice().copy_from_slice(&c.tau[..n]);
-                if c.flags & command_flags::NONFINITE_GUARD != 0 {
-                    self.guard += 1;
+                self.consecutive_missed = 0;
+                let tau = &c.tau[..n];
+                if tau.iter().any(|v| !v.is_finite()) {
+                    self.non_finite += 1;
+                    events |= plant_events::REJECTED_NON_FINITE;
+                    trigger = Some(SafeReason::NonFinite);
+                } else if tau
+                    .iter()
+                    .zip(self.torque_bound.iter())
+                    .any(|(t, b)| t.abs() > *b)
+                {
+                    self.out_of_range += 1;
+                    events |= plant_events::REJECTED_OUT_OF_RANGE;
+                    trigger = Some(SafeReason::OutOfRange);
+                } else {
+                    if c.flags & command_flags::NONFINITE_GUARD != 0 {
+                        self.guard += 1;
+                    }
+                    self.record_tracking(c);
+                    good = Some(c);
                 }
-                self.record_tracking(c);
             }
             _ => {
                 self.missed += 1;
                 self.last_missed = true;
+                self.consecutive_missed = self.consecutive_missed.saturating_add(1);
+                if self.consecutive_missed >= self.safety.watchdog_ticks {
+                    trigger = Some(SafeReason::Watchdog);
+                }
             }
         }
-        let report = self.plant.step(self.tau.as_slice(), self.period);
-        self.saturated += report.saturated as u64;
-        self.non_finite += report.non_finite as u64;
-        let seq = self.state.seq + 1;
-        self.write_state(seq);
-        self.state.flags = if report.saturated {
-            state_flags::SATURATED
-        } else {
-            0
+        if self.dead_pending {
+            self.dead_pending = false;
+            self.controller_deaths += 1;
+            events |= plant_events::CONTROLLER_DEAD;
+            trigger = Some(SafeReason::ControllerDead);
+        }
+        if self.safety.velocity_limit_trigger && self.plant.velocity_violation().is_some() {
+            events |= plant_events::VELOCITY_LIMIT;
+            trigger = trigger.or(Some(SafeReason::VelocityLimit));
+            good = None;
+        }
+        self.mode = match self.mode {
+            SafetyState::Normal => match trigger {
+                Some(reason) => {
+                    events |= plant_events::SAFE_ENTER;
+                    self.safe_entries += 1;
+                    self.safe_reasons.bump(reason);
+                    self.first_safe.get_or_insert(tick);
+                    SafetyState::Safe {
+                        reason,
+                        since_tick: tick,
+                        good: 0,
+                    }
+                }
+                None => SafetyState::Normal,
+            },
+            SafetyState::Safe {
+                reason,
+                since_tick,
+                good: g,
+            } => {
+                let g = if good.is_some() {
+                    g.saturating_add(1)
+                } else {
+                    0
+                };
+                if self.safety.resume == Resume::Auto && g >= self.safety.resume_ticks {
+                    events |= plant_events::SAFE_EXIT;
+                    SafetyState::Normal
+                } else {
+                    SafetyState::Safe {
+                        reason,
+                        since_tick,
+                        good: g,
+                    }
+                }
+            }
         };
+        let report = match self.mode {
+            SafetyState::Safe { reason, .. } => {
+                events |= reason.code() << plant_events::REASON_SHIFT;
+                self.safe_ticks += 1;
+                let hold = self.safety.reaction == Reaction::Hold;
+                if self.safety.reaction == Reaction::Zero {
+                    self.safe_tau.fill(0.0);
+                } else {
+                    self.plant.safe_torque(
+                        self.damping.as_slice(),
+                        hold,
+                        self.safe_tau.as_mut_slice(),
+                    );
+                }
+                self.plant.step(self.safe_tau.as_slice(), self.period)
+            }
+            SafetyState::Normal => {
+                // A good command is applied; a missed one holds the last.
+                if let Some(c) = good {
+                    self.tau.as_mut_slice().copy_from_slice(&c.tau[..n]);
+                }
+                self.plant.step(self.tau.as_slice(), self.period)
+            }
+        };
+        self.saturated += report.saturated as u64;
+        self.events = events;
+        self.write_state(tick);
+        let mut flags = 0;
+        if report.saturated {
+            flags |= state_flags::SATURATED;
+        }
+        if self.in_safe_mode() {
+            flags |= state_flags::SAFE_MODE;
+        }
+        self.state.flags = flags;
         self.state.t_pub_ns = t_pub_ns;
         &self.state
     }
@@ -263,6 +601,13 @@ impl PlantCore {
             orientation_max_error_rad: (s.rot_samples > 0).then_some(s.rot_max),
             skip_transient_s: s.skip_until,
             final_q: self.plant.q.iter().copied().collect(),
+            out_of_range_commands: self.out_of_range,
+            safe_mode_entries: self.safe_entries,
+            safe_mode_reasons: self.safe_reasons,
+            safe_mode_ticks: self.safe_ticks,
+            first_safe_mode_tick: self.first_safe,
+            ended_in_safe_mode: self.in_safe_mode(),
+            controller_deaths: self.controller_deaths,
         }
     }
 }
@@ -343,4 +688,265 @@ pub fn run_lockstep_in_process(
         plant.tick(Some(&cmd), 0);
     }
     Ok(plant.summary())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ClockMode, Overrides};
+
+    fn experiment(file: &str) -> Experiment {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs")
+            .join(file);
+        let over = Overrides {
+            clock: Some(ClockMode::Lockstep),
+            ..Overrides::default()
+        };
+        Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Plant and controller of the planar arm, `warm` good ticks done.
+    fn pair(exp: &Experiment, warm: u64) -> (PlantCore, ControllerCore) {
+        let mut p = PlantCore::new(exp, 0.0);
+        let mut c = ControllerCore::new(exp.build_controller().unwrap());
+        for _ in 0..warm {
+            good_tick(&mut p, &mut c);
+        }
+        (p, c)
+    }
+
+    fn answer(p: &PlantCore, c: &mut ControllerCore) -> CommandMsg {
+        let s = *p.state();
+        *c.answer(&s, 0)
+    }
+
+    fn good_tick(p: &mut PlantCore, c: &mut ControllerCore) -> u32 {
+        let cmd = answer(p, c);
+        p.tick(Some(&cmd), 0);
+        p.last_events()
+    }
+
+    fn reason_of(events: u32) -> Option<SafeReason> {
+        SafeReason::from_code(plant_events::reason_code(events))
+    }
+
+    #[test]
+    fn watchdog_enters_after_n_missed_and_auto_resume_after_m_good() {
+        let exp = experiment("planar2r_circle_computed_torque.toml");
+        assert_eq!(exp.safety.watchdog_ticks, 3);
+        let m = exp.safety.resume_ticks;
+        let (mut p, mut c) = pair(&exp, 50);
+        // two misses hold the last torque, the third enters safe mode
+        for _ in 0..2 {
+            p.tick(None, 0);
+            assert!(!p.in_safe_mode() && p.last_events() == 0);
+            assert!(!p.state().has_flags(state_flags::SAFE_MODE));
+        }
+        // A stale answer (to an older state) is a miss too.
+        let mut stale = answer(&p, &mut c);
+        stale.answers_seq -= 1;
+        p.tick(Some(&stale), 0);
+        let entered = p.state().seq;
+        let ev = p.last_events();
+        assert!(ev & plant_events::SAFE_ENTER != 0, "{ev:#x}");
+        assert_eq!(reason_of(ev), Some(SafeReason::Watchdog));
+        assert!(p.state().has_flags(state_flags::SAFE_MODE));
+        assert_eq!(
+            p.safety_state(),
+            SafetyState::Safe {
+                reason: SafeReason::Watchdog,
+                since_tick: entered,
+                good: 0
+            }
+        );
+        // m − 1 good commands keep it safe (torque = reaction), the m-th
+        // resumes and is applied
+        for _ in 0..m - 1 {
+            let ev = good_tick(&mut p, &mut c);
+            assert!(p.in_safe_mode() && ev & plant_events::SAFE_EXIT == 0);
+        }
+        let cmd = answer(&p, &mut c);
+        p.tick(Some(&cmd), 0);
+        assert!(p.last_events() & plant_events::SAFE_EXIT != 0);
+        assert!(!p.in_safe_mode() && !p.state().has_flags(state_flags::SAFE_MODE));
+        assert_eq!(p.plant().tau_applied.as_slice(), &cmd.tau[..2]);
+        let s = p.summary();
+        assert_eq!(s.safe_mode_entries, 1);
+        assert_eq!(s.safe_mode_reasons.watchdog, 1);
+        assert_eq!(s.safe_mode_ticks, m as u64);
+        assert_eq!(s.first_safe_mode_tick, Some(entered));
+        assert_eq!(s.missed_commands, 3);
+        assert!(!s.ended_in_safe_mode);
+    }
+
+    #[test]
+    fn a_bad_good_command_resets_the_resume_count() {
+        let exp = experiment("planar2r_circle_computed_torque.toml");
+        let m = exp.safety.resume_ticks;
+        let (mut p, mut c) = pair(&exp, 10);
+        for _ in 0..3 {
+            p.tick(None, 0);
+        }
+        assert!(p.in_safe_mode());
+        for _ in 0..m - 1 {
+            good_tick(&mut p, &mut c);
+        }
+        p.tick(None, 0); // one miss: start counting again
+        for _ in 0..m - 1 {
+            good_tick(&mut p, &mut c);
+            assert!(p.in_safe_mode());
+        }
+        good_tick(&mut p, &mut c);
+        assert!(!p.in_safe_mode());
+        assert_eq!(p.summary().safe_mode_entries, 1);
+    }
+
+    #[test]
+    fn nan_and_out_of_range_commands_never_reach_the_integrator() {
+        let exp = experiment("planar2r_circle_computed_torque.toml");
+        let (mut p, mut c) = pair(&exp, 10);
+        let mut cmd = answer(&p, &mut c);
+        cmd.tau[1] = f64::NAN;
+        p.tick(Some(&cmd), 0);
+        let ev = p.last_events();
+        assert!(ev & plant_events::REJECTED_NON_FINITE != 0);
+        assert_eq!(reason_of(ev), Some(SafeReason::NonFinite));
+        assert!(p.plant().tau_applied.iter().all(|t| t.is_finite()));
+        assert!(p.state().q().iter().all(|q| q.is_finite()));
+        // an infinite torque while already safe: rejected, counted
+        let mut cmd = answer(&p, &mut c);
+        cmd.tau[0] = f64::NEG_INFINITY;
+        p.tick(Some(&cmd), 0);
+        assert!(p.last_events() & plant_events::REJECTED_NON_FINITE != 0);
+        assert_eq!(p.summary().non_finite_commands, 2);
+        assert_eq!(p.summary().safe_mode_entries, 1);
+
+        // Out of range: 1.5× the effort limit is clipped (saturation), 3×
+        // is rejected.
+        let (mut p, mut c) = pair(&exp, 10);
+        let effort = exp.plant_model.joints[0].limits.effort;
+        let mut cmd = answer(&p, &mut c);
+        cmd.tau[0] = 1.5 * effort;
+        p.tick(Some(&cmd), 0);
+        assert!(!p.in_safe_mode());
+        assert!(p.state().has_flags(state_flags::SATURATED));
+        assert_eq!(p.plant().tau_applied[0], effort);
+        let mut cmd = answer(&p, &mut c);
+        cmd.tau[0] = -3.0 * effort;
+        p.tick(Some(&cmd), 0);
+        assert_eq!(reason_of(p.last_events()), Some(SafeReason::OutOfRange));
+        assert_eq!(p.summary().out_of_range_commands, 1);
+        assert!(p.plant().tau_applied[0].abs() < effort);
+    }
+
+    #[test]
+    fn resume_never_stays_safe_to_the_end() {
+        let mut exp = experiment("planar2r_circle_computed_torque.toml");
+        exp.safety.resume = Resume::Never;
+        let (mut p, mut c) = pair(&exp, 10);
+        let mut cmd = answer(&p, &mut c);
+        cmd.tau[0] = f64::NAN;
+        p.tick(Some(&cmd), 0);
+        for _ in 0..200 {
+            good_tick(&mut p, &mut c);
+            assert!(p.in_safe_mode());
+        }
+        let s = p.summary();
+        assert!(s.ended_in_safe_mode);
+        assert_eq!(s.safe_mode_ticks, 201);
+    }
+
+    #[test]
+    fn a_dead_controller_enters_safe_mode_at_once() {
+        let exp = experiment("planar2r_circle_computed_torque.toml");
+        let (mut p, mut c) = pair(&exp, 10);
+        p.controller_died();
+        good_tick(&mut p, &mut c);
+        let ev = p.last_events();
+        assert!(ev & plant_events::CONTROLLER_DEAD != 0 && ev & plant_events::SAFE_ENTER != 0);
+        assert_eq!(reason_of(ev), Some(SafeReason::ControllerDead));
+        // already safe: another death is an event, not an entry
+        p.controller_died();
+        p.tick(None, 0);
+        assert!(p.last_events() & plant_events::CONTROLLER_DEAD != 0);
+        assert!(p.last_events() & plant_events::SAFE_ENTER == 0);
+        let s = p.summary();
+        assert_eq!((s.safe_mode_entries, s.controller_deaths), (1, 2));
+        assert_eq!(s.safe_mode_reasons.controller_dead, 1);
+    }
+
+    #[test]
+    fn velocity_limit_triggers_and_blocks_resume() {
+        let mut exp = experiment("planar2r_circle_computed_torque.toml");
+        exp.plant_model.joints[0].limits.velocity = 1e-3;
+        let (mut p, mut c) = pair(&exp, 0);
+        let mut entered = None;
+        for _ in 0..200 {
+            let ev = good_tick(&mut p, &mut c);
+            if ev & plant_events::SAFE_ENTER != 0 {
+                entered = Some(p.state().seq);
+                assert_eq!(reason_of(ev), Some(SafeReason::VelocityLimit));
+            }
+        }
+        assert!(entered.is_some());
+        // Without the trigger, the same run never enters safe mode.
+        exp.safety.velocity_limit_trigger = false;
+        let (p, _) = pair(&exp, 200);
+        assert_eq!(p.summary().safe_mode_entries, 0);
+    }
+
+    #[test]
+    fn reactions_damp_hold_and_let_fall() {
+        // Start moving, then lose the controller: compare the reactions.
+        let run = |reaction: Reaction| {
+            let mut exp = experiment("planar2r_circle_computed_torque.toml");
+            exp.safety.reaction = reaction;
+            exp.safety.resume = Resume::Never;
+            exp.safety.velocity_limit_trigger = false;
+            let (mut p, _) = pair(&exp, 500);
+            for _ in 0..3 {
+                p.tick(None, 0);
+            }
+            assert!(p.in_safe_mode());
+            let q0 = p.state().q().to_vec();
+            for _ in 0..1000 {
+                p.tick(None, 0);
+            }
+            let s = p.state();
+            let moved = s
+                .q()
+                .iter()
+                .zip(&q0)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            let speed = s.qd().iter().map(|v| v.abs()).fold(0.0, f64::max);
+            (moved, speed)
+        };
+        let (hold_moved, hold_speed) = run(Reaction::Hold);
+        let (damp_moved, _) = run(Reaction::Damp);
+        let (zero_moved, zero_speed) = run(Reaction::Zero);
+        // hold: gravity compensated and damped, it stops where it was
+        assert!(hold_speed < 1e-3, "hold speed {hold_speed}");
+        assert!(hold_moved < damp_moved, "{hold_moved} vs {damp_moved}");
+        // zero: free fall, the arm swings
+        assert!(
+            zero_moved > damp_moved && zero_speed > 0.1,
+            "{zero_moved} {zero_speed}"
+        );
+    }
+
+    #[test]
+    fn the_state_carries_the_handshake() {
+        let exp = experiment("panda_payload_mismatch.toml");
+        assert!(exp.declares_model_mismatch());
+        let p = PlantCore::new(&exp, 0.0);
+        let h = p.state().handshake();
+        assert_eq!(h, handshake_of(&exp));
+        assert_eq!(h.dof, 7);
+        assert_eq!(h.period_ns, 1_000_000);
+        assert_eq!(h.model_fingerprint, exp.plant_model.fingerprint());
+        // the plant model (with payload), not the controller's
+        assert_ne!(h.model_fingerprint, exp.controller_model.fingerprint());
+    }
 }

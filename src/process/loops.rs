@@ -4,19 +4,27 @@
 //!
 //! Start-up handshake: the plant publishes state 0 and waits (up to
 //! [`STARTUP_TIMEOUT_NS`]) for a command answering it; only then does its
-//! clock start, so neither process needs to be started first.
+//! clock start, so neither process needs to be started first. Every state
+//! carries the plant's [`Handshake`] (experiment, rate, DOF, model
+//! fingerprint), which the controller checks before answering.
+//!
+//! Faults: the plant's watchdog and safe mode live in [`PlantCore`]; each
+//! loop has a [`PeerMonitor`] thread for iceoryx2 dead-node detection of its
+//! peer (off the real-time path; the loop reads one atomic per tick).
 
 use std::time::Duration;
 
 use thiserror::Error;
 
-use super::core::{ControllerCore, PlantCore, Summary};
+use super::core::{ControllerCore, PlantCore, Summary, handshake_of};
 use crate::config::{BuildError, ClockMode, Experiment, WaitKind};
 use crate::ipc::telemetry::{
     ControllerRecord, DEFAULT_RING_CAPACITY, ForwarderStats, NO_COMMAND, Overflow, PlantRecord,
     ReportMsg, TelemetryOptions, TelemetryPipe, report_kind,
 };
-use crate::ipc::{CommandMsg, Endpoint, IpcError, StateMsg, WaitOutcome};
+use crate::ipc::{
+    CommandMsg, Endpoint, Handshake, IpcError, Peer, PeerMonitor, StateMsg, WaitOutcome,
+};
 use crate::rt::hist::{self, LatencyHistogram, LatencyStats};
 use crate::rt::{self, RtError, RtReport, RtSettings, WaitStrategy, now_ns};
 
@@ -44,8 +52,82 @@ pub enum ProcessError {
     NoPlant { experiment: String },
     #[error("the controller stopped answering at tick {tick} (lockstep waits at most {} ms)", LOCKSTEP_ANSWER_TIMEOUT_NS / 1_000_000)]
     ControllerLost { tick: u64 },
+    #[error(
+        "the controller's process died at tick {tick} (iceoryx2 dead-node detection); a lockstep plant cannot go on without it"
+    )]
+    ControllerDied { tick: u64 },
     #[error("the plant went silent after state {last_seq}: no state for {silent_ms} ms")]
     PlantLost { last_seq: u64, silent_ms: u64 },
+    #[error("the plant's process died {}(iceoryx2 dead-node detection, {silent_ms} ms after its last state)", after_state(*last_seq))]
+    PlantDied {
+        last_seq: Option<u64>,
+        silent_ms: u64,
+    },
+    #[error("the plant exited {}without its final state ({silent_ms} ms after its last state)", after_state(*last_seq))]
+    PlantLeft {
+        last_seq: Option<u64>,
+        silent_ms: u64,
+    },
+    #[error("{}", mismatch_message(experiment, file, plant, expected, *declared_mismatch))]
+    HandshakeMismatch {
+        experiment: String,
+        /// The controller's experiment file.
+        file: String,
+        plant: Handshake,
+        expected: Handshake,
+        declared_mismatch: bool,
+    },
+}
+
+impl ProcessError {
+    /// The peer process died, left or fell silent (exit code 4 of the loop
+    /// commands).
+    pub fn is_peer_lost(&self) -> bool {
+        matches!(
+            self,
+            ProcessError::ControllerLost { .. }
+                | ProcessError::ControllerDied { .. }
+                | ProcessError::PlantLost { .. }
+                | ProcessError::PlantDied { .. }
+                | ProcessError::PlantLeft { .. }
+        )
+    }
+
+    /// The two sides run different configurations (exit code 2).
+    pub fn is_config_mismatch(&self) -> bool {
+        matches!(self, ProcessError::HandshakeMismatch { .. })
+    }
+}
+
+fn after_state(last_seq: Option<u64>) -> String {
+    last_seq.map_or_else(
+        || "before sending a state ".into(),
+        |s| format!("after state {s} "),
+    )
+}
+
+fn mismatch_message(
+    experiment: &str,
+    file: &str,
+    plant: &Handshake,
+    expected: &Handshake,
+    declared_mismatch: bool,
+) -> String {
+    let note = if declared_mismatch {
+        "\n  (this experiment gives the controller a deliberately different model; that is \
+         allowed, but the plant must still run the plant model the experiment defines)"
+    } else {
+        ""
+    };
+    format!(
+        "refusing the plant of experiment {experiment:?}: it differs in {}.\n  \
+         plant:      {}\n  controller: {} (expected from {file}){note}\n  \
+         Start both sides from the same experiment file (or give different experiments \
+         different names).",
+        expected.differences(plant).join(", "),
+        plant.describe(),
+        expected.describe(),
+    )
 }
 
 /// What a loop process did, for its summary.
@@ -77,6 +159,8 @@ pub struct LoopOptions {
     /// Wait (this long at most) for the recorder to subscribe before the
     /// first tick, so the log misses nothing.
     pub wait_for_recorder: Option<Duration>,
+    /// Test hook of the controller: NaN torques (see [`NanInjection`]).
+    pub inject_nan: Option<NanInjection>,
 }
 
 /// The plant's per-tick measurements: preallocated histograms and the
@@ -105,6 +189,9 @@ pub struct PlantTick<'a> {
     pub answered_pub_ns: u64,
     /// Realtime (wake-up lateness and period are meaningful).
     pub realtime: bool,
+    /// [`plant_events`](crate::ipc::telemetry::plant_events) bits of the
+    /// tick ([`PlantCore::last_events`]).
+    pub events: u32,
 }
 
 impl PlantInstruments {
@@ -156,7 +243,7 @@ impl PlantInstruments {
                 round_trip_ns: round_trip.unwrap_or(NO_COMMAND),
                 answered_seq: t.applied.map_or(NO_COMMAND, |c| c.answers_seq),
                 missed: t.applied.is_none() as u32,
-                events: 0,
+                events: t.events,
             });
         }
     }
@@ -311,7 +398,47 @@ pub fn controller_wait(exp: &Experiment) -> WaitStrategy {
     }
 }
 
+/// How often the plant's helper thread looks for a dead controller: the
+/// watchdog time, within 2 … 20 ms. The watchdog itself (missed commands)
+/// fires first at normal watchdog settings; dead-node detection names the
+/// cause, and is what detects a crash within a long watchdog.
+pub fn plant_monitor_interval(exp: &Experiment) -> Duration {
+    let ns = exp
+        .period_ns
+        .saturating_mul(exp.safety.watchdog_ticks as u64)
+        .clamp(2_000_000, 20_000_000);
+    Duration::from_nanos(ns)
+}
+
+/// How often the controller's helper thread looks for a dead plant: two
+/// periods, within 1 … 10 ms.
+pub fn controller_monitor_interval(exp: &Experiment) -> Duration {
+    Duration::from_nanos(exp.period_ns.saturating_mul(2).clamp(1_000_000, 10_000_000))
+}
+
+/// Test hook: make the controller answer states `after .. after + count`
+/// with a NaN torque on joint 0 (see `torqueloop controller
+/// --inject-nan-after`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NanInjection {
+    pub after: u64,
+    pub count: u64,
+}
+
+impl NanInjection {
+    #[inline]
+    fn applies(&self, seq: u64) -> bool {
+        seq >= self.after && seq - self.after < self.count
+    }
+}
+
 /// Runs the plant side of `exp` until its last tick (or SIGINT/SIGTERM).
+///
+/// Realtime: a missing, late or bad command never stops the plant; the
+/// watchdog and safe mode of [`PlantCore`] handle it, and a controller
+/// that dies (dead-node detection by a [`PeerMonitor`] thread) or is
+/// replaced mid-run is taken in stride. Lockstep waits for every answer,
+/// so there a dead controller ends the run ([`ProcessError::ControllerDied`]).
 pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, ProcessError> {
     let realtime = exp.clock == ClockMode::Realtime;
     let ep = Endpoint::builder(&exp.name)
@@ -320,8 +447,14 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
         .create()?;
     let (states, commands) = ep.plant_ports()?;
     let mut core = PlantCore::new(exp, 0.0);
-    // The forwarder thread must exist before the RT settings, so it
-    // inherits neither SCHED_FIFO nor the pinning.
+    // The helper threads must exist before the RT settings, so they
+    // inherit neither SCHED_FIFO nor the pinning.
+    let monitor = PeerMonitor::spawn(
+        &exp.name,
+        Peer::Controller,
+        plant_monitor_interval(exp),
+        None,
+    )?;
     let pipe = telemetry::<PlantRecord>(exp, opts)?;
     let mut ins = PlantInstruments::new(Some(pipe));
     let rt = if realtime {
@@ -345,6 +478,13 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
             "missed_commands": summary.missed_commands,
             "saturated_ticks": summary.saturated_ticks,
             "non_finite_commands": summary.non_finite_commands,
+            "out_of_range_commands": summary.out_of_range_commands,
+            "safe_mode_entries": summary.safe_mode_entries,
+            "safe_mode_reasons": summary.safe_mode_reasons,
+            "safe_mode_ticks": summary.safe_mode_ticks,
+            "first_safe_mode_tick": summary.first_safe_mode_tick,
+            "ended_in_safe_mode": summary.ended_in_safe_mode,
+            "controller_deaths": summary.controller_deaths,
             "overruns": overruns,
             "interrupted": interrupted,
             "telemetry_ring_dropped": ins.dropped(),
@@ -383,12 +523,20 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
     let mut interrupted = false;
     let mut overruns = 0;
     let mut pending = Some(first);
+    // Deaths already seen (a controller that died before this run started
+    // and was cleaned up does not count).
+    let mut deaths = monitor.deaths();
     if realtime {
         let mut clock = rt::PeriodicClock::new(exp.period_ns);
         for k in 0..exp.ticks {
             let w = clock.wait_next();
             let seq = core.state().seq;
             let cmd = pending.take().or_else(|| commands.try_receive_answer(seq));
+            let d = monitor.deaths();
+            if d != deaths {
+                deaths = d;
+                core.controller_died();
+            }
             core.tick(cmd.as_ref(), 0);
             let last = k + 1 == exp.ticks || crate::ipc::termination_requested();
             if last {
@@ -406,6 +554,7 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                 applied,
                 answered_pub_ns: prev_pub,
                 realtime: true,
+                events: core.last_events(),
             });
             prev_pub = s.t_pub_ns;
             if last {
@@ -418,23 +567,33 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
             let seq = core.state().seq;
             let waited = now_ns();
             let cmd = match pending.take() {
-                Some(c) => c,
-                None => match commands.wait_for_answer_timeout(
-                    seq,
-                    WaitStrategy::Event,
-                    LOCKSTEP_ANSWER_TIMEOUT_NS,
-                ) {
-                    WaitOutcome::Received(c) => c,
-                    WaitOutcome::Timeout => return Err(ProcessError::ControllerLost { tick: seq }),
-                    WaitOutcome::Terminated => {
-                        interrupted = true;
-                        // Re-publish state `seq` marked final so the
-                        // controller stops; the recorder already has it and
-                        // ignores the repeat (the log stays incomplete).
-                        states.publish_now(core.mark_final())?;
-                        break;
+                Some(c) => Some(c),
+                None => loop {
+                    // In slices, to look at the dead-node detection.
+                    match commands.wait_for_answer_timeout(
+                        seq,
+                        WaitStrategy::Event,
+                        LOCKSTEP_SLICE_NS,
+                    ) {
+                        WaitOutcome::Received(c) => break Some(c),
+                        WaitOutcome::Timeout if monitor.deaths() != deaths => {
+                            return Err(ProcessError::ControllerDied { tick: seq });
+                        }
+                        WaitOutcome::Timeout if now_ns() - waited > LOCKSTEP_ANSWER_TIMEOUT_NS => {
+                            return Err(ProcessError::ControllerLost { tick: seq });
+                        }
+                        WaitOutcome::Timeout => {}
+                        WaitOutcome::Terminated => break None,
                     }
                 },
+            };
+            let Some(cmd) = cmd else {
+                interrupted = true;
+                // Re-publish state `seq` marked final so the controller
+                // stops; the recorder already has it and ignores the repeat
+                // (the log stays incomplete).
+                states.publish_now(core.mark_final())?;
+                break;
             };
             let woke = now_ns();
             core.tick(Some(&cmd), 0);
@@ -451,6 +610,7 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                 applied: Some(&cmd),
                 answered_pub_ns: prev_pub,
                 realtime: false,
+                events: core.last_events(),
             });
             prev_pub = s.t_pub_ns;
         }
@@ -458,11 +618,23 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
     // Give the controller a moment to read the final state before the
     // services go away with this process.
     std::thread::sleep(Duration::from_millis(20));
+    drop(monitor);
     Ok(finish(&core, ins, rt, interrupted, overruns))
 }
 
+/// Lockstep: the slice in which the plant's wait for an answer looks at the
+/// dead-node detection.
+pub const LOCKSTEP_SLICE_NS: u64 = 20_000_000;
+
 /// Runs the controller side of `exp` until the plant's final state (or
-/// SIGINT/SIGTERM, or the plant falls silent).
+/// SIGINT/SIGTERM, or the plant dies, leaves or falls silent).
+///
+/// Every state is checked against the experiment's [`Handshake`] before it
+/// is answered. A [`PeerMonitor`] thread watches the plant: when its
+/// process dies (iceoryx2 dead-node detection) or its writer goes away
+/// without a final state, the wait ends at once ([`ProcessError::PlantDied`],
+/// [`ProcessError::PlantLeft`]); a plant that is alive but silent for
+/// [`PLANT_SILENCE_PERIODS`] ends it too ([`ProcessError::PlantLost`]).
 pub fn run_controller(
     exp: &Experiment,
     opts: &LoopOptions,
@@ -479,6 +651,12 @@ pub fn run_controller(
         .create()?;
     let (states, commands) = ep.controller_ports()?;
     let mut core = ControllerCore::new(exp.build_controller()?);
+    let monitor = PeerMonitor::spawn(
+        &exp.name,
+        Peer::Plant,
+        controller_monitor_interval(exp),
+        Some(ep.stop_token()),
+    )?;
     let pipe = telemetry::<ControllerRecord>(exp, opts)?;
     let mut ins = ControllerInstruments::new(Some(pipe));
     let rt = if realtime {
@@ -490,10 +668,12 @@ pub fn run_controller(
     } else {
         None
     };
+    let expected = handshake_of(exp);
+    let inject = opts.inject_nan;
     let silence = (exp.period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS);
     let mut last_seq = None::<u64>;
     let mut last_rx = now_ns();
-    let mut expected = now_ns();
+    let mut next_expected = now_ns();
     let mut ticks = 0;
     let mut interrupted = false;
     let mut failure = None;
@@ -503,9 +683,34 @@ pub fn run_controller(
         } else {
             STARTUP_TIMEOUT_NS
         };
-        match states.wait(strategy, expected, last_rx.saturating_add(limit)) {
+        let give_up = last_rx.saturating_add(limit);
+        // Wait for one expected state at a time: a hybrid wait spins from
+        // just before `next_expected` to half a period after it, then (no
+        // state: the plant is late, or gone) sleeps until just before the
+        // next one. Spinning at SCHED_FIFO through the whole silence
+        // timeout would starve the helper threads on this core — among
+        // them the monitor that would tell that the plant died.
+        let slice_end = next_expected.saturating_add(exp.period_ns / 2);
+        match states.wait(strategy, next_expected, slice_end.min(give_up)) {
+            WaitOutcome::Timeout if now_ns() < give_up => {
+                let now = now_ns();
+                while next_expected <= now {
+                    next_expected += exp.period_ns;
+                }
+                continue;
+            }
             WaitOutcome::Received(s) => {
                 let t_rx = now_ns();
+                if s.handshake() != expected {
+                    failure = Some(ProcessError::HandshakeMismatch {
+                        experiment: exp.name.clone(),
+                        file: exp.path.display().to_string(),
+                        plant: s.handshake(),
+                        expected,
+                        declared_mismatch: exp.declares_model_mismatch(),
+                    });
+                    break;
+                }
                 if last_seq.is_some_and(|l| s.seq <= l) {
                     // A repeat of an answered state (the handshake or the
                     // final re-publish): answer nothing new.
@@ -515,6 +720,9 @@ pub fn run_controller(
                     continue;
                 }
                 let cmd = core.answer(&s, t_rx);
+                if inject.is_some_and(|i| i.applies(s.seq)) {
+                    cmd.tau[0] = f64::NAN;
+                }
                 cmd.t_sent_ns = commands.publish_now(cmd)?;
                 let cmd = *cmd;
                 let done = now_ns();
@@ -522,7 +730,7 @@ pub fn run_controller(
                 ticks += 1;
                 last_seq = Some(s.seq);
                 last_rx = t_rx;
-                expected = s.t_pub_ns + exp.period_ns;
+                next_expected = s.t_pub_ns + exp.period_ns;
                 if s.is_final() {
                     break;
                 }
@@ -539,12 +747,29 @@ pub fn run_controller(
                 });
                 break;
             }
-            WaitOutcome::Terminated => {
+            WaitOutcome::Terminated if crate::ipc::termination_requested() => {
                 interrupted = true;
+                break;
+            }
+            WaitOutcome::Terminated => {
+                // The monitor stopped the wait: the plant died or left.
+                let silent_ms = (now_ns() - last_rx) / 1_000_000;
+                failure = Some(if monitor.deaths() > 0 {
+                    ProcessError::PlantDied {
+                        last_seq,
+                        silent_ms,
+                    }
+                } else {
+                    ProcessError::PlantLeft {
+                        last_seq,
+                        silent_ms,
+                    }
+                });
                 break;
             }
         }
     }
+    drop(monitor);
     let histograms = stats_of(ins.histograms());
     let pipe = ins.pipe.take();
     let telemetry = finish_pipe(

@@ -24,12 +24,12 @@ use nalgebra::{Rotation3, UnitQuaternion};
 use serde::Serialize;
 use thiserror::Error;
 
-use super::core::{ControllerCore, PlantCore, Summary};
+use super::core::{ControllerCore, PlantCore, SafeReason, Summary};
 use crate::config::{BuildError, Experiment};
 use crate::dynamics::{self, Data};
 use crate::ipc::telemetry::{
     ControllerRecord, LogRecord, NO_COMMAND, PlantRecord, Received, ReportMsg, Source,
-    TelemetrySubscriber, report_kind,
+    TelemetrySubscriber, plant_events, report_kind,
 };
 use crate::ipc::{IpcError, state_flags};
 use crate::log::ros::{Event, Histogram};
@@ -45,6 +45,12 @@ pub const RECORDER_STARTUP_TIMEOUT: Duration = Duration::from_secs(30);
 pub const RECORDER_LINGER: Duration = Duration::from_secs(2);
 /// With no data and no plant publisher for this long, the plant is gone.
 pub const RECORDER_SILENCE: Duration = Duration::from_secs(2);
+/// After SIGINT/SIGTERM: how long to wait for the loops (stopped by the
+/// same signal) to deliver their final records and reports.
+pub const RECORDER_STOP_LINGER: Duration = Duration::from_millis(400);
+/// Without data for this long, look for dead nodes every this often (a
+/// killed loop's log publisher stays registered until someone removes it).
+pub const RECORDER_CLEANUP_EVERY: Duration = Duration::from_millis(200);
 
 /// Failures of the recorder.
 #[derive(Debug, Error)]
@@ -83,7 +89,13 @@ pub struct RecorderStats {
     pub controller: StreamStats,
     pub reports: u64,
     pub messages: u64,
+    /// Safe-mode entries (`safe_mode_enter` events).
     pub safe_mode_events: u64,
+    /// `controller_dead` events (dead-node detection in the plant).
+    pub controller_dead_events: u64,
+    /// Commands the plant rejected (NaN/∞ or out of range), from the
+    /// plant's event bits.
+    pub rejected_commands: u64,
     /// The plant's final state was recorded.
     pub complete: bool,
     /// The recording ended on SIGINT/SIGTERM.
@@ -177,6 +189,12 @@ pub struct Recorder {
     last_plant_flags: u32,
     last_tick: u64,
     period_ns: u64,
+    /// Tick the current safe-mode episode began, and whether a rejected
+    /// command was logged in it.
+    safe_since: Option<u64>,
+    rejection_logged: bool,
+    reaction: &'static str,
+    watchdog_ticks: u32,
     stats: RecorderStats,
     started: Instant,
     cpu0: f64,
@@ -285,6 +303,14 @@ impl Recorder {
             last_plant_flags: 0,
             last_tick: 0,
             period_ns: exp.period_ns,
+            safe_since: None,
+            rejection_logged: false,
+            reaction: match exp.safety.reaction {
+                crate::config::Reaction::Damp => "damp",
+                crate::config::Reaction::Hold => "hold",
+                crate::config::Reaction::Zero => "zero",
+            },
+            watchdog_ticks: exp.safety.watchdog_ticks,
             stats: RecorderStats {
                 path: out.display().to_string(),
                 ..RecorderStats::default()
@@ -338,24 +364,7 @@ impl Recorder {
                 format!("experiment started, {} joints", rec.state.dof),
             )?;
         }
-        let flags = rec.state.flags;
-        let was_safe = self.last_plant_flags & state_flags::SAFE_MODE != 0;
-        let safe = flags & state_flags::SAFE_MODE != 0;
-        if safe != was_safe {
-            self.stats.safe_mode_events += safe as u64;
-            let kind = if safe {
-                "safe_mode_enter"
-            } else {
-                "safe_mode_exit"
-            };
-            self.event(
-                seq,
-                "plant",
-                kind,
-                format!("plant state flags {flags:#x}, event bits {:#x}", rec.events),
-            )?;
-        }
-        self.last_plant_flags = flags;
+        self.safety_events(seq, rec)?;
         self.last_tick = seq;
         let n = (rec.state.dof as usize).min(self.model.dof());
         let ee = (n == self.model.dof()).then(|| {
@@ -368,6 +377,87 @@ impl Recorder {
         if rec.state.is_final() {
             self.stats.complete = true;
             self.event(seq, "plant", "end", format!("final state {seq}"))?;
+        }
+        Ok(())
+    }
+
+    /// Safe-mode transitions (from the state's SAFE_MODE flag, named by
+    /// the plant's event bits), dead controllers and rejected commands.
+    fn safety_events(&mut self, seq: u64, rec: &PlantRecord) -> Result<(), RecordError> {
+        let flags = rec.state.flags;
+        let ev = rec.events;
+        let was_safe = self.last_plant_flags & state_flags::SAFE_MODE != 0;
+        let safe = flags & state_flags::SAFE_MODE != 0;
+        self.last_plant_flags = flags;
+        if ev & plant_events::CONTROLLER_DEAD != 0 {
+            self.stats.controller_dead_events += 1;
+            self.event(
+                seq,
+                "plant",
+                "controller_dead",
+                "iceoryx2 dead-node detection: the controller's process died; its resources \
+                 were removed so that a new controller can attach"
+                    .into(),
+            )?;
+        }
+        let rejected =
+            ev & (plant_events::REJECTED_NON_FINITE | plant_events::REJECTED_OUT_OF_RANGE) != 0;
+        self.stats.rejected_commands += rejected as u64;
+        if safe && !was_safe {
+            self.stats.safe_mode_events += 1;
+            self.safe_since = Some(seq);
+            self.rejection_logged = rejected;
+            let code = plant_events::reason_code(ev);
+            let reason = SafeReason::from_code(code).map_or_else(
+                || format!("reason code {code}"),
+                |r| {
+                    let what = match r {
+                        SafeReason::Watchdog => format!(
+                            "{} consecutive ticks without a command answering the previous state",
+                            self.watchdog_ticks
+                        ),
+                        r => r.describe().to_string(),
+                    };
+                    format!("reason {}: {what}", r.name())
+                },
+            );
+            self.event(
+                seq,
+                "plant",
+                "safe_mode_enter",
+                format!(
+                    "{reason}; tick {seq}; reaction {}; state flags {flags:#x}, event bits {ev:#x}",
+                    self.reaction
+                ),
+            )?;
+        } else if !safe && was_safe {
+            let since = self.safe_since.take();
+            self.event(
+                seq,
+                "plant",
+                "safe_mode_exit",
+                format!(
+                    "control resumed at tick {seq}{}",
+                    since.map_or(String::new(), |t| format!(
+                        " after {} ticks in safe mode (since tick {t})",
+                        seq - t
+                    ))
+                ),
+            )?;
+        } else if safe && rejected && !self.rejection_logged {
+            // Once per episode; the plant's summary counts them all.
+            self.rejection_logged = true;
+            let what = if ev & plant_events::REJECTED_NON_FINITE != 0 {
+                "a NaN or infinite torque"
+            } else {
+                "a torque beyond twice the effort limit"
+            };
+            self.event(
+                seq,
+                "plant",
+                "command_rejected",
+                format!("the command answering state {} held {what}", seq - 1),
+            )?;
         }
         Ok(())
     }
@@ -593,8 +683,10 @@ pub fn run_recorder(
     ready();
     let start = Instant::now();
     let mut last_data = Instant::now();
+    let mut last_cleanup = Instant::now();
     let mut seen_publisher = false;
     let mut final_at: Option<Instant> = None;
+    let mut stop_by: Option<Instant> = None;
     let mut error: Option<RecordError> = None;
     loop {
         let n = sub.drain(|item| {
@@ -632,33 +724,35 @@ pub fn run_recorder(
         if rec.stats.complete && final_at.is_none() {
             final_at = Some(Instant::now());
         }
-        if let Some(t) = final_at {
-            // Done once both loops have flushed and left (their publishers
-            // disappear), or after the linger time.
-            if (plant_pubs == 0 && controller_pubs == 0 && n == 0) || t.elapsed() > RECORDER_LINGER
-            {
+        // A killed loop's publisher stays registered until its dead node is
+        // removed: look for dead nodes while nothing arrives.
+        if last_data.elapsed() > RECORDER_CLEANUP_EVERY
+            && last_cleanup.elapsed() > RECORDER_CLEANUP_EVERY
+        {
+            let _ = sub.cleanup_dead_nodes();
+            last_cleanup = Instant::now();
+        }
+        let loops_gone = plant_pubs == 0 && controller_pubs == 0 && n == 0;
+        if crate::ipc::termination_requested() && stop_by.is_none() {
+            // The loops got the same signal and are finishing: take their
+            // last records and reports, but stop soon whatever happens.
+            rec.stats.interrupted = !rec.stats.complete;
+            stop_by = Some(Instant::now() + RECORDER_STOP_LINGER);
+        }
+        if let Some(t) = stop_by {
+            if (rec.stats.complete && loops_gone) || Instant::now() > t {
                 break;
             }
-        } else if crate::ipc::termination_requested() {
-            // Take what is already in the buffers, then stop.
-            rec.stats.interrupted = true;
-            std::thread::sleep(Duration::from_millis(20));
-            let _ = sub.drain(|item| {
-                let _ = match item {
-                    Received::Plant(b) => PlantRecord::records(b)
-                        .iter()
-                        .try_for_each(|r| rec.plant(PlantRecord::epoch(b), r)),
-                    Received::Controller(b) => ControllerRecord::records(b)
-                        .iter()
-                        .try_for_each(|r| rec.controller(ControllerRecord::epoch(b), r)),
-                    Received::Report(m) => rec.report(m),
-                };
-            });
-            break;
-        } else if seen_publisher && plant_pubs == 0 && last_data.elapsed() > RECORDER_SILENCE {
-            rec.stats.plant_lost = true;
-            break;
-        } else if !seen_publisher && start.elapsed() > RECORDER_STARTUP_TIMEOUT {
+        } else if let Some(t) = final_at {
+            // Done once both loops have flushed and left (their publishers
+            // disappear), or after the linger time.
+            if loops_gone || t.elapsed() > RECORDER_LINGER {
+                break;
+            }
+        } else if (seen_publisher && plant_pubs == 0 && last_data.elapsed() > RECORDER_SILENCE)
+            || (!seen_publisher && start.elapsed() > RECORDER_STARTUP_TIMEOUT)
+        {
+            // The plant went away without its final state (or never came).
             rec.stats.plant_lost = true;
             break;
         }
@@ -734,7 +828,7 @@ pub fn record_lockstep_in_process(
                 },
                 answered_seq: if missed { NO_COMMAND } else { cmd.answers_seq },
                 missed: missed as u32,
-                events: 0,
+                events: plant.last_events(),
             },
         )?;
         rec.tick()?;

@@ -235,6 +235,39 @@ impl Plant {
         report
     }
 
+    /// A safe-mode torque for the current state, written to `out`: joint
+    /// damping `−D q̇` (`damping[i]` per joint), plus with `gravity` the
+    /// gravity torques `g(q)` of the plant's own model (gravity
+    /// compensation: the arm holds its pose instead of sinking). Pass the
+    /// result to [`step`](Self::step), which clips it to the effort limits
+    /// like any command. Allocation-free.
+    pub fn safe_torque(&mut self, damping: &[f64], gravity: bool, out: &mut [f64]) {
+        let n = self.model.dof();
+        assert!(
+            damping.len() == n && out.len() == n,
+            "safe torque for {n} joints with {} dampings into {} entries",
+            damping.len(),
+            out.len()
+        );
+        if gravity {
+            let g = dynamics::gravity(&self.model, &mut self.data, self.q.as_slice());
+            out.copy_from_slice(g.as_slice());
+        } else {
+            out.fill(0.0);
+        }
+        for ((o, d), v) in out.iter_mut().zip(damping).zip(self.qd.iter()) {
+            *o -= d * v;
+        }
+    }
+
+    /// Index of the first joint whose `|q̇|` exceeds its velocity limit.
+    pub fn velocity_violation(&self) -> Option<usize> {
+        self.qd
+            .iter()
+            .zip(&self.model.joints)
+            .position(|(v, j)| v.abs() > j.limits.velocity)
+    }
+
     /// Total energy `(kinetic, potential)` of the current state.
     pub fn energy(&mut self) -> (f64, f64) {
         dynamics::energy(
@@ -346,6 +379,38 @@ mod tests {
         assert!(r.non_finite);
         assert_eq!(p.tau_applied.as_slice(), &[0.0, 0.0]);
         assert!(p.q.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn safe_torques_damp_and_hold() {
+        let m = test_models::planar2r();
+        let mut p = Plant::new(m.clone(), frictionless(), &[0.4, -0.3]);
+        p.qd[0] = 1.0;
+        p.qd[1] = -2.0;
+        let mut out = [0.0; 2];
+        p.safe_torque(&[3.0, 0.5], false, &mut out);
+        assert_eq!(out, [-3.0, 1.0]);
+        p.safe_torque(&[3.0, 0.5], true, &mut out);
+        let mut d = Data::new(&m);
+        let g = dynamics::gravity(&m, &mut d, &[0.4, -0.3]).clone();
+        assert!((out[0] - (g[0] - 3.0)).abs() < 1e-12);
+        assert!((out[1] - (g[1] + 1.0)).abs() < 1e-12);
+        // hold: at rest with gravity compensation the arm does not move
+        let mut still = Plant::new(m, frictionless(), &[0.4, -0.3]);
+        for _ in 0..500 {
+            still.safe_torque(&[1.0, 1.0], true, &mut out);
+            still.step(&out, 1e-3);
+        }
+        assert!((still.q[0] - 0.4).abs() < 1e-9 && (still.q[1] + 0.3).abs() < 1e-9);
+        // velocity limits (unbounded by default)
+        assert_eq!(p.velocity_violation(), None);
+        let mut lim = test_models::planar2r();
+        lim.joints[1].limits.velocity = 1.5;
+        let mut p = Plant::new(lim, frictionless(), &[0.0, 0.0]);
+        p.qd[1] = -1.4;
+        assert_eq!(p.velocity_violation(), None);
+        p.qd[1] = -1.6;
+        assert_eq!(p.velocity_violation(), Some(1));
     }
 
     #[test]

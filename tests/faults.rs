@@ -1,0 +1,936 @@
+//! Faults with real processes and real iceoryx2 services: a killed
+//! controller (safe mode, then a new controller re-attaches and control
+//! resumes), a killed plant (the controller exits 4, the recorder finalizes
+//! its file), SIGTERM to `run` (everything stops within 1 s, the log is
+//! finalized, nothing is left behind), SIGKILL of everything (the next run
+//! starts normally), injected NaN commands, a handshake mismatch, two
+//! experiments side by side, and a run on loaded cores.
+//!
+//! Every test copies a shipped experiment under its own name (pid + tag),
+//! so tests never share services. The tests take a lock so that only one
+//! of them runs its loops at a time (the realtime loops pin themselves to
+//! cores 0 and 1).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use torqueloop::config::{ClockMode, Experiment, Overrides};
+use torqueloop::ipc::existing_services;
+use torqueloop::log::ros::{self, Event, PlantTiming};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    // iceoryx2 notes "no config file loaded" at Warn (as in main.rs)
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+const EXE: &str = env!("CARGO_BIN_EXE_torqueloop");
+
+/// A scratch directory for one test.
+fn tempdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("torqueloop-faults-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Copy `configs/<file>` into `dir` as `<tag>.toml`, named
+/// `f<pid>_<tag>`, with its robot path made absolute and `extra` appended
+/// (e.g. a `[safety]` table). Returns (path, experiment name).
+fn experiment_copy(dir: &Path, file: &str, tag: &str, extra: &str) -> (PathBuf, String) {
+    let text = std::fs::read_to_string(common::repo_path(&format!("configs/{file}"))).unwrap();
+    let name = format!("f{}_{tag}", std::process::id());
+    let robots = common::repo_path("configs/robots");
+    let mut out = String::new();
+    for line in text.lines() {
+        if line.starts_with("name = ") {
+            out.push_str(&format!("name = \"{name}\"\n"));
+        } else if line.starts_with("robot = ") {
+            out.push_str(&line.replace("\"robots/", &format!("\"{}/", robots.display())));
+            out.push('\n');
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str(extra);
+    let path = dir.join(format!("{tag}.toml"));
+    std::fs::write(&path, out).unwrap();
+    (path, name)
+}
+
+fn spawn(args: &[&str], dir: &Path) -> Child {
+    Command::new(EXE)
+        .args(args)
+        .current_dir(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("torqueloop starts")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn code(s: &ExitStatus) -> i32 {
+    s.code().unwrap_or(-1)
+}
+
+/// The children of `pid` with their command lines.
+fn children(pid: u32) -> Vec<(u32, String)> {
+    let list =
+        std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default();
+    list.split_whitespace()
+        .filter_map(|c| c.parse::<u32>().ok())
+        .map(|c| {
+            let cmd = std::fs::read(format!("/proc/{c}/cmdline"))
+                .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
+                .unwrap_or_default();
+            (c, cmd)
+        })
+        .collect()
+}
+
+/// The pid of `run`'s child `role` ("plant", "controller", "record").
+fn child_pid(run: &Child, role: &str) -> u32 {
+    let t0 = Instant::now();
+    loop {
+        let found = children(run.id())
+            .into_iter()
+            .find(|(_, cmd)| cmd.split_whitespace().nth(1) == Some(role));
+        if let Some((pid, _)) = found {
+            return pid;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no {role} child");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid this test started (directly or via `run`).
+    unsafe { libc::kill(pid as i32, sig) };
+}
+
+/// Wait until `f` holds (polling), at most `limit`.
+fn wait_until(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    f()
+}
+
+struct Log {
+    /// Positions of the last `/joint_states` message.
+    last_q: Option<Vec<f64>>,
+    events: Vec<Event>,
+    timing: Vec<PlantTiming>,
+    /// The file reads to its end without a broken record.
+    clean: bool,
+    finalized: bool,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+fn read_log(path: &Path) -> Log {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut log = Log {
+        last_q: None,
+        events: Vec::new(),
+        timing: Vec::new(),
+        clean: true,
+        finalized: false,
+        metadata: BTreeMap::new(),
+    };
+    match mcap::MessageStream::new(&bytes) {
+        Ok(stream) => {
+            for m in stream {
+                let Ok(m) = m else {
+                    log.clean = false;
+                    break;
+                };
+                match m.channel.topic.as_str() {
+                    ros::TOPIC_EVENTS => log.events.push(ros::decode(&m.data).unwrap()),
+                    ros::TOPIC_PLANT_TIMING => log.timing.push(ros::decode(&m.data).unwrap()),
+                    ros::TOPIC_JOINT_STATES => {
+                        let js: ros::JointState = ros::decode(&m.data).unwrap();
+                        log.last_q = Some(js.position);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Err(_) => log.clean = false,
+    }
+    if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+        log.finalized = true;
+        for i in summary.metadata_indexes.iter() {
+            if let Ok(m) = mcap::read::metadata(&bytes, i) {
+                log.metadata.insert(m.name, m.metadata);
+            }
+        }
+    }
+    log
+}
+
+impl Log {
+    fn of_kind(&self, kind: &str) -> Vec<&Event> {
+        self.events.iter().filter(|e| e.kind == kind).collect()
+    }
+}
+
+fn load(path: &Path) -> Experiment {
+    Experiment::load(path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn plant_json(dir: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(dir.join("json/plant.json")).expect("plant.json");
+    serde_json::from_str(&t).unwrap()
+}
+
+#[test]
+fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_control() {
+    let _g = serial();
+    let dir = tempdir("ckill");
+    // hold: the arm keeps its pose in safe mode, so the new controller
+    // takes over close to the reference
+    let (cfg, _) = experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "ckill",
+        "\n[safety]\nreaction = \"hold\"\nwatchdog_ticks = 3\nresume_ticks = 10\n",
+    );
+    let exp = load(&cfg);
+    let log = dir.join("ckill.mcap");
+    let cfg_s = cfg.to_str().unwrap();
+    let run = spawn(
+        &[
+            "run",
+            cfg_s,
+            "--duration",
+            "3",
+            "--out",
+            log.to_str().unwrap(),
+            "--json-dir",
+            dir.join("json").to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let controller = child_pid(&run, "controller");
+    // let the loop run for a while (the children wait for the recorder)
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(controller, libc::SIGKILL);
+    let killed_at = Instant::now();
+    std::thread::sleep(Duration::from_millis(400));
+    // The run goes on; a new controller (a new process and node) attaches.
+    let second = spawn(&["controller", "--config", cfg_s], &dir);
+    let second = second.wait_with_output().unwrap();
+    let run = run.wait_with_output().unwrap();
+    let all = format!("{}\n{}", text(&run), text(&second));
+    assert!(second.status.success(), "{all}");
+    // `run` reports its own controller child as killed: exit 3
+    assert_eq!(code(&run.status), 3, "{all}");
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        out.contains("plant exit code 0") && out.contains("controller killed by signal 9"),
+        "{all}"
+    );
+    assert!(out.contains("3000 ticks"), "{all}");
+    let p = plant_json(&dir);
+    let s = &p["summary"];
+    assert!(s["safe_mode_entries"].as_u64().unwrap() >= 1, "{p}");
+    assert_eq!(s["ended_in_safe_mode"], false, "{p}");
+    assert_eq!(s["controller_deaths"], 1, "{p}");
+
+    let l = read_log(&log);
+    assert!(l.clean && l.finalized, "log not finalized");
+    let enter = l.of_kind("safe_mode_enter");
+    let first = enter.first().expect("safe_mode_enter event");
+    assert!(
+        first.detail.contains("reason watchdog") || first.detail.contains("reason controller_dead"),
+        "{first:?}"
+    );
+    // Detection: the last tick with a command before the entry, and the
+    // entry tick: at most watchdog_ticks apart.
+    let entry = first.tick;
+    let last_applied = l
+        .timing
+        .iter()
+        .filter(|t| t.seq < entry && !t.missed)
+        .map(|t| t.seq)
+        .max()
+        .unwrap();
+    let latency = entry - last_applied;
+    let dead = l.of_kind("controller_dead");
+    assert_eq!(dead.len(), 1, "{:?}", l.events);
+    eprintln!(
+        "controller kill: safe mode {latency} ticks after the last command ({}), \
+         dead-node detection {} ticks after it",
+        first.detail,
+        dead[0].tick as i64 - last_applied as i64
+    );
+    assert!(
+        latency <= exp.safety.watchdog_ticks as u64,
+        "{latency} ticks"
+    );
+    assert!(dead[0].tick >= last_applied, "{:?}", dead[0]);
+    // within ~the monitor's poll time after the kill (loose: noisy machine)
+    assert!(dead[0].tick - last_applied < 300, "{:?}", dead[0]);
+    // every tick in safe mode between the entry and the new controller
+    let exit = l.of_kind("safe_mode_exit");
+    let resumed = exit
+        .iter()
+        .find(|e| e.tick > entry)
+        .expect("safe_mode_exit");
+    assert!(
+        l.timing
+            .iter()
+            .filter(|t| t.seq >= entry && t.seq < resumed.tick)
+            .all(|t| t.safe_mode),
+        "safe mode between {entry} and {}",
+        resumed.tick
+    );
+    assert!(!l.of_kind("reattach").is_empty(), "{:?}", l.events);
+    // the plant ran on: every state is in the log
+    assert_eq!(l.timing.len(), 3000, "plant ticks in the log");
+    assert!(killed_at.elapsed() < Duration::from_secs(10));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
+    let _g = serial();
+    let dir = tempdir("pkill");
+    let (cfg, _) = experiment_copy(&dir, "puma560_pd_gravity.toml", "pkill", "");
+    let log = dir.join("pkill.mcap");
+    let run = spawn(
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration",
+            "3",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let plant = child_pid(&run, "plant");
+    std::thread::sleep(Duration::from_millis(900));
+    signal(plant, libc::SIGKILL);
+    let t0 = Instant::now();
+    let run = run.wait_with_output().unwrap();
+    let took = t0.elapsed();
+    let all = text(&run);
+    assert_eq!(code(&run.status), 3, "{all}");
+    let out = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        out.contains("plant killed by signal 9") && out.contains("controller exit code 4"),
+        "{all}"
+    );
+    assert!(out.contains("recorder exit code 0"), "{all}");
+    let err = String::from_utf8_lossy(&run.stderr);
+    let line = err
+        .lines()
+        .find(|l| l.contains("the plant's process died"))
+        .unwrap_or_else(|| panic!("no message: {all}"));
+    let ms: u64 = line
+        .split(", ")
+        .find_map(|p| p.strip_suffix(" ms after its last state)"))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    eprintln!(
+        "plant kill: the controller noticed {ms} ms after the last state; run ended {took:?} after the kill"
+    );
+    assert!(ms < 100, "{line}");
+    let l = read_log(&log);
+    assert!(l.clean && l.finalized, "the recorder finalizes its file");
+    assert!(
+        l.of_kind("incomplete")
+            .iter()
+            .any(|e| e.detail.contains("plant lost")),
+        "{:?}",
+        l.events
+    );
+    assert!(took < Duration::from_secs(5), "{took:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
+    let _g = serial();
+    let dir = tempdir("term");
+    let (cfg, name) = experiment_copy(&dir, "panda_opspace_circle.toml", "term", "");
+    let log = dir.join("term.mcap");
+    let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
+    let mut run = spawn(&args, &dir);
+    let plant = child_pid(&run, "plant");
+    let _ = plant;
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(run.id(), libc::SIGTERM);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "run did not stop");
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let took = t0.elapsed();
+    let mut out = String::new();
+    run.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let mut err = String::new();
+    run.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    eprintln!("SIGTERM: run and its children stopped after {took:?}");
+    assert_eq!(code(&status), 0, "{out}\n{err}");
+    assert!(
+        out.contains("recorder exit code 0, plant exit code 0, controller exit code 0"),
+        "{out}\n{err}"
+    );
+    assert!(out.contains("interrupted"), "{out}");
+    assert!(took < Duration::from_secs(1), "stopping took {took:?}");
+    let l = read_log(&log);
+    assert!(l.clean && l.finalized, "finalized with its summary");
+    assert!(l.metadata.contains_key("torqueloop.recorder"));
+    assert!(
+        l.metadata.contains_key("torqueloop.summary.plant"),
+        "{:?}",
+        l.metadata.keys()
+    );
+    // Nothing of the experiment is left in iceoryx2.
+    assert!(
+        wait_until(Duration::from_secs(2), || existing_services(&name)
+            .unwrap()
+            .is_empty()),
+        "left behind: {:?}",
+        existing_services(&name)
+    );
+    // A second run of the same experiment right after works.
+    let again = Command::new(EXE)
+        .args(["run", cfg.to_str().unwrap(), "--duration", "0.3"])
+        .args(["--out", dir.join("again.mcap").to_str().unwrap()])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("300 ticks"));
+    assert!(existing_services(&name).unwrap().is_empty());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
+    let _g = serial();
+    let dir = tempdir("killall");
+    let (cfg, name) = experiment_copy(&dir, "ur5_cartesian_pd.toml", "killall", "");
+    let log = dir.join("killall.mcap");
+    let run = spawn(
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let roles = ["record", "plant", "controller"].map(|r| child_pid(&run, r));
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(run.id(), libc::SIGKILL);
+    for pid in roles {
+        signal(pid, libc::SIGKILL);
+    }
+    let _ = run.wait_with_output();
+    // The orphans are reaped by init; wait until they are gone.
+    assert!(wait_until(Duration::from_secs(5), || roles
+        .iter()
+        .all(|p| !Path::new(&format!("/proc/{p}")).exists()
+            || std::fs::read_to_string(format!("/proc/{p}/stat"))
+                .is_ok_and(|s| s.contains(") Z")))));
+    // Their resources are still there (dead nodes)...
+    let stale = existing_services(&name).unwrap();
+    eprintln!("after SIGKILL: {} stale services: {stale:?}", stale.len());
+    assert!(!stale.is_empty());
+    // ...and the next run cleans them up and starts normally.
+    let again = Command::new(EXE)
+        .args(["run", cfg.to_str().unwrap(), "--duration", "0.3"])
+        .args(["--clock", "realtime"])
+        .args(["--out", dir.join("again.mcap").to_str().unwrap()])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("300 ticks"));
+    assert!(
+        wait_until(Duration::from_secs(2), || existing_services(&name)
+            .unwrap()
+            .is_empty()),
+        "left behind: {:?}",
+        existing_services(&name)
+    );
+    let l = read_log(&dir.join("again.mcap"));
+    assert!(l.finalized && l.of_kind("safe_mode_enter").is_empty());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn nan_commands_are_rejected_and_control_resumes() {
+    let _g = serial();
+    let dir = tempdir("nan");
+    let (cfg, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "nan", "");
+    let exp = load(&cfg);
+    let log = dir.join("nan.mcap");
+    let out = Command::new(EXE)
+        .args(["run", cfg.to_str().unwrap(), "--duration", "1"])
+        .args(["--out", log.to_str().unwrap()])
+        .args(["--json-dir", dir.join("json").to_str().unwrap()])
+        .args(["--inject-nan-after", "300", "--inject-nan-count", "5"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let p = plant_json(&dir);
+    let s = &p["summary"];
+    assert_eq!(s["non_finite_commands"], 5, "{p}");
+    assert_eq!(s["safe_mode_entries"], 1, "{p}");
+    assert_eq!(s["safe_mode_reasons"]["non_finite"], 1, "{p}");
+    // the 5 NaN answers + resume_ticks good ones
+    assert_eq!(
+        s["safe_mode_ticks"],
+        5 + exp.safety.resume_ticks as u64 - 1,
+        "{p}"
+    );
+    assert_eq!(s["ended_in_safe_mode"], false);
+    assert!(s["final_q"].as_array().unwrap().iter().all(|v| v.is_f64()));
+    let l = read_log(&log);
+    assert!(l.finalized);
+    let enter = l.of_kind("safe_mode_enter");
+    assert_eq!(enter.len(), 1, "{:?}", l.events);
+    // the answer to state 300 is applied at tick 301
+    assert_eq!(enter[0].tick, 301, "{:?}", enter[0]);
+    assert!(
+        enter[0].detail.contains("reason non_finite"),
+        "{:?}",
+        enter[0]
+    );
+    // The entry names the rejection; the further ones are counted.
+    assert!(l.of_kind("command_rejected").is_empty(), "{:?}", l.events);
+    assert_eq!(l.metadata["torqueloop.recorder"]["rejected_commands"], "5");
+    assert_eq!(l.of_kind("safe_mode_exit").len(), 1, "{:?}", l.events);
+    // Lockstep is deterministic: the exit comes resume_ticks good commands
+    // after the last NaN (answering state 304, applied at 305).
+    assert_eq!(
+        l.of_kind("safe_mode_exit")[0].tick,
+        305 + exp.safety.resume_ticks as u64,
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_nan_with_resume_never_ends_the_run_in_safe_mode_with_exit_3() {
+    let _g = serial();
+    let dir = tempdir("nan_never");
+    let (cfg, _) = experiment_copy(
+        &dir,
+        "planar2r_circle_computed_torque.toml",
+        "nan_never",
+        "\n[safety]\nresume = \"never\"\nreaction = \"damp\"\n",
+    );
+    let out = Command::new(EXE)
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "0.5",
+            "--no-record",
+        ])
+        .args(["--inject-nan-after", "100", "--inject-nan-count", "1"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let all = text(&out);
+    assert_eq!(code(&out.status), 3, "{all}");
+    assert!(
+        all.contains("plant exit code 3, controller exit code 0"),
+        "{all}"
+    );
+    assert!(all.contains("the run ended in safe mode"), "{all}");
+    assert!(all.contains("resume = \"never\""), "{all}");
+    assert!(all.contains("ended in safe mode"), "{all}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
+    let _g = serial();
+    let dir = tempdir("hs");
+    let (plant_cfg, name) = experiment_copy(&dir, "panda_joint_ct_exact.toml", "hs", "");
+    // same name, other rate / other plant model
+    let faster = dir.join("faster.toml");
+    std::fs::write(
+        &faster,
+        std::fs::read_to_string(&plant_cfg)
+            .unwrap()
+            .replace("rate_hz = 1000.0", "rate_hz = 500.0"),
+    )
+    .unwrap();
+    let heavier = dir.join("heavier.toml");
+    std::fs::write(
+        &heavier,
+        std::fs::read_to_string(&plant_cfg)
+            .unwrap()
+            .replace("mass = 2.0", "mass = 3.0"),
+    )
+    .unwrap();
+    for (other, differs, side) in [
+        (&faster, "rate", "500 Hz"),
+        (&heavier, "model fingerprint", "7 DOF"),
+    ] {
+        let mut plant = spawn(&["plant", "--config", plant_cfg.to_str().unwrap()], &dir);
+        let c = Command::new(EXE)
+            .args(["controller", "--config", other.to_str().unwrap()])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        signal(plant.id(), libc::SIGTERM);
+        let _ = plant.wait();
+        let all = text(&c);
+        assert_eq!(code(&c.status), 2, "{all}");
+        assert!(
+            all.contains(&format!("refusing the plant of experiment \"{name}\"")),
+            "{all}"
+        );
+        assert!(all.contains(&format!("it differs in {differs}")), "{all}");
+        assert!(all.contains("plant:") && all.contains("1000 Hz"), "{all}");
+        assert!(all.contains("controller:") && all.contains(side), "{all}");
+        assert!(all.contains(other.to_str().unwrap()), "{all}");
+    }
+    // A controller model that differs by declaration is fine: the plant
+    // model is still what the experiment says.
+    let (mismatch, _) = experiment_copy(&dir, "panda_payload_mismatch.toml", "hs_mm", "");
+    let out = Command::new(EXE)
+        .args([
+            "run",
+            mismatch.to_str().unwrap(),
+            "--duration",
+            "0.2",
+            "--no-record",
+        ])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_refused_configuration_makes_run_exit_2() {
+    let _g = serial();
+    let dir = tempdir("hs_run");
+    let (cfg, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "hs_run", "");
+    // a plant of the same name at another rate is already running
+    let other = dir.join("other.toml");
+    std::fs::write(
+        &other,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("rate_hz = 1000.0", "rate_hz = 250.0"),
+    )
+    .unwrap();
+    let mut plant = spawn(&["plant", "--config", other.to_str().unwrap()], &dir);
+    std::thread::sleep(Duration::from_millis(300));
+    let out = Command::new(EXE)
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "0.5",
+            "--no-record",
+        ])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    signal(plant.id(), libc::SIGTERM);
+    let _ = plant.wait();
+    let all = text(&out);
+    // Our own plant cannot even start (the other one holds the state
+    // writer); our controller refuses the other one.
+    assert_eq!(code(&out.status), 2, "{all}");
+    assert!(all.contains("refused the configuration"), "{all}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn two_experiments_side_by_side_do_not_cross_talk() {
+    let _g = serial();
+    let dir = tempdir("side");
+    let (a, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "side_a", "");
+    let (b, _) = experiment_copy(&dir, "puma560_pd_gravity.toml", "side_b", "");
+    let start = |cfg: &Path, tag: &str| {
+        Command::new(EXE)
+            .args(["run", cfg.to_str().unwrap(), "--duration", "1"])
+            .args(["--out", dir.join(format!("{tag}.mcap")).to_str().unwrap()])
+            .args(["--json-dir", dir.join(tag).to_str().unwrap()])
+            .current_dir(&dir)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (ra, rb) = (start(&a, "a"), start(&b, "b"));
+    let (oa, ob) = (
+        ra.wait_with_output().unwrap(),
+        rb.wait_with_output().unwrap(),
+    );
+    assert!(oa.status.success(), "{}", text(&oa));
+    assert!(ob.status.success(), "{}", text(&ob));
+    // Lockstep is a pure function of the config: each run equals its
+    // experiment computed in-process, so nothing leaked between them.
+    for (cfg, tag) in [(&a, "a"), (&b, "b")] {
+        let exp = Experiment::load(
+            cfg,
+            &Overrides {
+                duration: Some(1.0),
+                clock: Some(ClockMode::Lockstep),
+                ..Overrides::default()
+            },
+        )
+        .unwrap();
+        let want = torqueloop::process::run_lockstep_in_process(&exp, 0.0).unwrap();
+        let p: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(tag).join("plant.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(p["summary"]["missed_commands"], 0);
+        assert_eq!(p["summary"]["safe_mode_entries"], 0);
+        let l = read_log(&dir.join(format!("{tag}.mcap")));
+        assert_eq!(l.timing.len() as u64, exp.ticks);
+        // bit for bit (the log carries the f64 values as they were)
+        let last = l.last_q.as_ref().expect("joint states");
+        assert!(
+            last.iter()
+                .zip(&want.final_q)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "{tag}: {last:?} vs {:?}",
+            want.final_q
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Busy loops pinned to every core, at normal priority, while it lives.
+struct Load(Vec<Child>);
+
+impl Load {
+    fn start() -> Self {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Self(
+            (0..cores)
+                .map(|c| {
+                    let mut cmd = Command::new("sh");
+                    cmd.args(["-c", "while :; do :; done"]);
+                    use std::os::unix::process::CommandExt;
+                    // SAFETY: only async-signal-safe calls between fork and
+                    // exec (sched_setaffinity).
+                    unsafe {
+                        cmd.pre_exec(move || {
+                            let mut set: libc::cpu_set_t = std::mem::zeroed();
+                            libc::CPU_SET(c, &mut set);
+                            libc::sched_setaffinity(
+                                0,
+                                std::mem::size_of::<libc::cpu_set_t>(),
+                                &set,
+                            );
+                            Ok(())
+                        });
+                    }
+                    cmd.spawn().expect("busy loop")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Threads pinned to every core at SCHED_FIFO 90 (above the loops) that
+/// spin for `busy` every `every`: a periodic interferer that takes the
+/// cores from the loops. None if SCHED_FIFO is not permitted.
+struct Bursts {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Bursts {
+    fn start(busy: Duration, every: Duration) -> Option<Self> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let threads = (0..cores)
+            .map(|c| {
+                let stop = stop.clone();
+                let tx = tx.clone();
+                std::thread::spawn(move || {
+                    // SAFETY: plain affinity/scheduler calls on this thread.
+                    let ok = unsafe {
+                        let mut set: libc::cpu_set_t = std::mem::zeroed();
+                        libc::CPU_SET(c, &mut set);
+                        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                        let p = libc::sched_param { sched_priority: 90 };
+                        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0
+                    };
+                    let _ = tx.send(ok);
+                    if !ok {
+                        return;
+                    }
+                    while !stop.load(Ordering::Relaxed) {
+                        let t0 = Instant::now();
+                        while t0.elapsed() < busy {
+                            std::hint::spin_loop();
+                        }
+                        std::thread::sleep(every - busy);
+                    }
+                })
+            })
+            .collect();
+        let ok = (0..cores).all(|_| rx.recv().unwrap_or(false));
+        let b = Self { stop, threads };
+        ok.then_some(b)
+    }
+}
+
+impl Drop for Bursts {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A 1 s realtime Panda run while `load` lives; checks that it degrades
+/// honestly and returns (missed, safe-mode entries, overruns).
+fn loaded_run(tag: &str, load: impl FnOnce() -> Box<dyn std::any::Any>) -> (u64, u64, u64) {
+    let dir = tempdir(tag);
+    let (cfg, _) = experiment_copy(&dir, "panda_opspace_circle.toml", tag, "");
+    let log = dir.join(format!("{tag}.mcap"));
+    let out = {
+        let _load = load();
+        std::thread::sleep(Duration::from_millis(100));
+        Command::new(EXE)
+            .args(["run", cfg.to_str().unwrap(), "--duration", "1"])
+            .args(["--out", log.to_str().unwrap()])
+            .args(["--json-dir", dir.join("json").to_str().unwrap()])
+            .current_dir(&dir)
+            .output()
+            .unwrap()
+    };
+    let all = text(&out);
+    // Safe mode may trigger (and resume): nothing crashes, and the exit
+    // code says whether the run ended in safe mode.
+    let c = code(&out.status);
+    let p = plant_json(&dir);
+    let s = &p["summary"];
+    let ended_safe = s["ended_in_safe_mode"].as_bool().unwrap();
+    assert_eq!(c, if ended_safe { 3 } else { 0 }, "{all}");
+    assert_eq!(s["ticks"], 1000, "{all}");
+    let l = read_log(&log);
+    assert!(l.clean && l.finalized, "the log stays readable");
+    // Misses are counted the same in the summary and in the log.
+    let missed = l.timing.iter().filter(|t| t.missed).count() as u64;
+    assert_eq!(s["missed_commands"].as_u64().unwrap(), missed, "{p}");
+    assert_eq!(l.timing.len(), 1000);
+    let entries = l.of_kind("safe_mode_enter").len() as u64;
+    assert_eq!(s["safe_mode_entries"].as_u64().unwrap(), entries, "{p}");
+    let safe_ticks = l.timing.iter().filter(|t| t.safe_mode).count() as u64;
+    assert_eq!(s["safe_mode_ticks"].as_u64().unwrap(), safe_ticks, "{p}");
+    let overruns = p["overruns"].as_u64().unwrap();
+    eprintln!(
+        "{tag}: {missed} missed commands, {entries} safe-mode entries ({}), {safe_ticks} safe \
+         ticks, {overruns} clock overruns, wake-up p99 {} µs max {} µs, exit code {c}",
+        s["safe_mode_reasons"],
+        p["histograms"]["wakeup_lateness"]["p99_ns"]
+            .as_f64()
+            .unwrap_or(0.0)
+            / 1e3,
+        p["histograms"]["wakeup_lateness"]["max_ns"]
+            .as_f64()
+            .unwrap_or(0.0)
+            / 1e3,
+    );
+    std::fs::remove_dir_all(&dir).ok();
+    (missed, entries, overruns)
+}
+
+#[test]
+fn a_realtime_run_on_loaded_cores_degrades_honestly() {
+    let _g = serial();
+    // Busy loops at normal priority on every core (without SCHED_FIFO the
+    // loops compete with them).
+    loaded_run("load", || Box::new(Load::start()));
+    // Bursts above the loops' priority take both cores for 30 ms every
+    // 200 ms: the watchdog must fire and control resume each time.
+    let bursts = Bursts::start(Duration::from_millis(30), Duration::from_millis(200));
+    if bursts.is_none() {
+        eprintln!("SCHED_FIFO not permitted: burst load skipped");
+        return;
+    }
+    drop(bursts);
+    let (missed, entries, overruns) = loaded_run("bursts", || {
+        Box::new(Bursts::start(
+            Duration::from_millis(30),
+            Duration::from_millis(200),
+        ))
+    });
+    assert!(missed > 0 && overruns > 0, "{missed} {overruns}");
+    assert!(entries > 0, "the watchdog fired");
+}
+
+#[test]
+fn the_exit_codes_are_in_the_help() {
+    for (cmd, want) in [
+        (
+            "run",
+            &["Exit codes:", "safe mode", "handshake mismatch"][..],
+        ),
+        (
+            "controller",
+            &["Exit codes:", "4  the peer process died"][..],
+        ),
+        ("plant", &["Exit codes:", "the run ended in safe mode"][..]),
+    ] {
+        let out = Command::new(EXE).args([cmd, "--help"]).output().unwrap();
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success());
+        for w in want {
+            assert!(help.contains(w), "{cmd} --help lacks {w:?}:\n{help}");
+        }
+        // the test hooks stay hidden
+        assert!(!help.contains("inject"), "{help}");
+    }
+}
