@@ -4,6 +4,7 @@
 //! [`model`] robot description, [`dynamics`] rigid-body algorithms,
 //! [`sim`] integrators and friction, [`trajectory`] references.
 
+pub mod analysis;
 pub mod config;
 pub mod control;
 pub mod dynamics;

@@ -97,10 +97,19 @@ fn in_process_lockstep_log_has_every_tick_once_with_the_published_values() {
             "{want} missing in {names:?}"
         );
     }
-    assert!(
-        summary_section.attachment_indexes.len() >= 2,
-        "experiment + robot files"
-    );
+    // The experiment, the robot TOML and the URDF it points to.
+    let attached: Vec<&str> = summary_section
+        .attachment_indexes
+        .iter()
+        .map(|a| a.name.as_str())
+        .collect();
+    for want in [
+        "planar2r_circle_computed_torque.toml",
+        "planar2r.toml",
+        "planar2r.urdf",
+    ] {
+        assert!(attached.contains(&want), "{want} not in {attached:?}");
+    }
     std::fs::remove_dir_all(dir).ok();
 }
 

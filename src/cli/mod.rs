@@ -12,6 +12,7 @@
 //! `controller` only) the peer process died or went away ([`PeerLost`]);
 //! 1 anything else (for example a failed write to stdout).
 
+pub mod analyze;
 pub mod eval;
 pub mod jitter;
 pub mod model_cmd;
@@ -52,6 +53,9 @@ pub enum Command {
     /// Measure timer wake-up lateness per core with the plant's clock path
     /// (optionally iceoryx2 round trips and a cyclictest comparison).
     Jitter(jitter::JitterArgs),
+    /// Analyse recorded runs (.mcap): tracking and timing figures, plots,
+    /// a Markdown report, side-by-side comparison of several runs.
+    Analyze(analyze::AnalyzeArgs),
 }
 
 impl Command {
@@ -65,6 +69,7 @@ impl Command {
             Command::Controller(args) => run::run_controller(args),
             Command::Record(args) => run::run_record(args),
             Command::Jitter(args) => jitter::run(args),
+            Command::Analyze(args) => analyze::run(args),
         }
     }
 }

@@ -11,5 +11,6 @@
 //! Nothing here runs in a real-time loop: the loops hand POD records to
 //! [`crate::ipc::telemetry`], the recorder process turns them into messages.
 
+pub mod reader;
 pub mod ros;
 pub mod writer;

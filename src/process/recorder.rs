@@ -633,7 +633,13 @@ fn robot_files(robot: &Path) -> Vec<PathBuf> {
     if robot.extension().and_then(|e| e.to_str()) == Some("toml") {
         if let Ok(text) = std::fs::read_to_string(robot) {
             if let Ok(v) = text.parse::<toml::Table>() {
-                if let Some(u) = v.get("urdf").and_then(|u| u.as_str()) {
+                // `urdf = "…"` lives in the `[robot]` table.
+                let urdf = v
+                    .get("robot")
+                    .and_then(|r| r.get("urdf"))
+                    .or_else(|| v.get("urdf"))
+                    .and_then(|u| u.as_str());
+                if let Some(u) = urdf {
                     let p = robot.parent().unwrap_or(Path::new(".")).join(u);
                     out.push(p);
                 }

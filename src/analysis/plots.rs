@@ -1,0 +1,896 @@
+//! The figures of a run, as PNG and SVG via `plotters`.
+//!
+//! * `<stem>_joints`: q and q_d per joint vs time;
+//! * `<stem>_tracking_error`: joint errors vs time, and the Cartesian
+//!   position (and orientation) error norm for Cartesian runs;
+//! * `<stem>_ee_path`: the end-effector path against the reference in the
+//!   plane of the motion (the circle figure);
+//! * `<stem>_effort`: τ vs time per joint with the effort limits;
+//! * `<stem>_lateness`: wake-up lateness vs time;
+//! * `<stem>_latency_percentiles`: the latency distributions as
+//!   HdrHistogram percentile plots (log x-axis of 1/(1−p)).
+//!
+//! Text is drawn with the DejaVu Sans font compiled into the binary
+//! (registered with plotters' `ab_glyph` backend), so the PNGs look the same
+//! on every machine whatever fonts it has. SVGs name the `sans-serif`
+//! family (the viewer's font). Long signals are drawn from the decimated
+//! [`super::series::Series`]: means for q, q_d, τ; min/max envelopes for
+//! errors and lateness, so no spike disappears.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::RunAnalysis;
+use super::report::num;
+use super::series::Series;
+
+/// One written image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlotFile {
+    pub path: PathBuf,
+    /// Caption, e.g. "Joint positions".
+    pub title: String,
+    pub width: u32,
+    pub height: u32,
+    /// Share of pixels that are not background (PNG only; 0 for SVG).
+    pub ink: f64,
+}
+
+impl PlotFile {
+    pub fn is_png(&self) -> bool {
+        self.path.extension().is_some_and(|e| e == "png")
+    }
+}
+
+/// A figure could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct PlotError {
+    pub path: String,
+    pub message: String,
+}
+
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+/// Registers the bundled font once (for every style).
+pub fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        for style in [
+            FontStyle::Normal,
+            FontStyle::Bold,
+            FontStyle::Italic,
+            FontStyle::Oblique,
+        ] {
+            let _ = plotters::style::register_font(FONT, style, FONT_BYTES);
+        }
+    });
+}
+
+type Res = Result<(), String>;
+
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+/// A figure drawable on any backend.
+trait Figure {
+    fn size(&self) -> (u32, u32);
+    fn title(&self) -> String;
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res;
+}
+
+/// Draws `fig` to `<dir>/<name>.png` and `.svg`.
+fn render<F: Figure>(fig: &F, dir: &Path, name: &str) -> Result<Vec<PlotFile>, PlotError> {
+    let (w, h) = fig.size();
+    let png = dir.join(format!("{name}.png"));
+    let svg = dir.join(format!("{name}.svg"));
+    let fail = |p: &Path, message: String| PlotError {
+        path: p.display().to_string(),
+        message,
+    };
+    // Pixels first (to measure the ink), then the files.
+    let mut buf = vec![0u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        fig.draw(&root).map_err(|m| fail(&png, m))?;
+        root.present().map_err(|e| fail(&png, err(e)))?;
+    }
+    let ink = buf
+        .chunks_exact(3)
+        .filter(|p| p != &[255, 255, 255])
+        .count() as f64
+        / (w as f64 * h as f64);
+    {
+        let root = BitMapBackend::new(&png, (w, h)).into_drawing_area();
+        fig.draw(&root).map_err(|m| fail(&png, m))?;
+        root.present().map_err(|e| fail(&png, err(e)))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (w, h)).into_drawing_area();
+        fig.draw(&root).map_err(|m| fail(&svg, m))?;
+        root.present().map_err(|e| fail(&svg, err(e)))?;
+    }
+    let title = fig.title();
+    Ok(vec![
+        PlotFile {
+            path: png,
+            title: title.clone(),
+            width: w,
+            height: h,
+            ink,
+        },
+        PlotFile {
+            path: svg,
+            title,
+            width: w,
+            height: h,
+            ink: 0.0,
+        },
+    ])
+}
+
+/// Writes every figure the run has data for into `dir` (created), named
+/// `<stem>_<figure>.{png,svg}`.
+pub fn write_all(run: &RunAnalysis, dir: &Path, stem: &str) -> Result<Vec<PlotFile>, PlotError> {
+    register_font();
+    std::fs::create_dir_all(dir).map_err(|e| PlotError {
+        path: dir.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let p = &run.plot;
+    let mut out = Vec::new();
+    let caption = run.short_name();
+    if p.q.iter().any(|s| !s.is_empty()) {
+        out.extend(render(
+            &Joints {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_joints"),
+        )?);
+    }
+    if p.joint_error.iter().any(|s| !s.is_empty())
+        || p.cartesian_error.as_ref().is_some_and(|s| !s.is_empty())
+    {
+        out.extend(render(
+            &Errors {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_tracking_error"),
+        )?);
+    }
+    if p.path.as_ref().is_some_and(|p| p.points.len() >= 2) {
+        out.extend(render(
+            &EePath {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_ee_path"),
+        )?);
+    }
+    if p.tau.iter().any(|s| !s.is_empty()) {
+        out.extend(render(
+            &Effort {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_effort"),
+        )?);
+    }
+    if p.lateness.as_ref().is_some_and(|s| !s.is_empty()) {
+        out.extend(render(
+            &Lateness {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_lateness"),
+        )?);
+    }
+    if run.latency.iter().any(|r| r.curve.len() >= 2) {
+        out.extend(render(
+            &Percentiles {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_latency_percentiles"),
+        )?);
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------
+// Helpers.
+
+fn color(i: usize) -> RGBColor {
+    // Tableau 10: distinct, readable on white.
+    const C: [(u8, u8, u8); 10] = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (127, 127, 127),
+        (188, 189, 34),
+        (23, 190, 207),
+    ];
+    let (r, g, b) = C[i % C.len()];
+    RGBColor(r, g, b)
+}
+
+const REF_COLOR: RGBColor = RGBColor(214, 39, 40);
+const ACT_COLOR: RGBColor = RGBColor(31, 119, 180);
+
+/// A range that is never empty, padded by 5 %.
+fn padded(lo: f64, hi: f64) -> (f64, f64) {
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let span = hi - lo;
+    if span <= 0.0 || span < 1e-12 * hi.abs().max(lo.abs()) {
+        let d = if lo == 0.0 { 1e-9 } else { lo.abs() * 0.05 };
+        return (lo - d, hi + d);
+    }
+    (lo - 0.05 * span, hi + 0.05 * span)
+}
+
+fn union<'s>(
+    series: impl IntoIterator<Item = &'s Series>,
+) -> (Option<(f64, f64)>, Option<(f64, f64)>) {
+    let (mut t, mut v): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+    for s in series {
+        if let Some((a, b)) = s.time_range() {
+            t = Some(t.map_or((a, b), |(x, y)| (x.min(a), y.max(b))));
+        }
+        if let Some((a, b)) = s.value_range() {
+            v = Some(v.map_or((a, b), |(x, y)| (x.min(a), y.max(b))));
+        }
+    }
+    (t, v)
+}
+
+fn grid(n: usize) -> (usize, usize) {
+    let cols = if n > 3 { 2 } else { 1 };
+    (n.div_ceil(cols).max(1), cols)
+}
+
+/// An axis label; values within 1e-9 of the axis span of 0 are "0" (the
+/// tick positions carry rounding noise such as −3.4e−21).
+fn tick_label(v: f64, span: f64) -> String {
+    let a = v.abs();
+    if a <= span.abs() * 1e-9 {
+        return "0".into();
+    }
+    if !(1e-3..1e4).contains(&a) {
+        format!("{v:.1e}")
+    } else {
+        // Trim trailing zeros of a short fixed form.
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        if s == "-0" { "0".into() } else { s.to_string() }
+    }
+}
+
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Res {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.5))
+        .label_font((FONT, 14))
+        .draw()
+        .map_err(err)
+}
+
+/// How a signal is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Style {
+    /// Bucket means, 2 px (smooth signals: positions).
+    Smooth,
+    /// Bucket means, dashed 2 px (references over their signal).
+    Dashed,
+    /// Bucket means, 1 px (signals that may be noisy: torques). Thick
+    /// polylines get miter spikes at sharp reversals, thin ones do not.
+    Thin,
+    /// A 1 px vertical min–max bar per bucket and the means: no spike of a
+    /// decimated signal is lost (errors, lateness).
+    Envelope,
+}
+
+/// A time plot of `lines` (label, series, color, style) on `area`.
+#[allow(clippy::too_many_arguments)]
+fn time_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_desc: &str,
+    lines: &[(String, &Series, RGBColor, Style)],
+    hlines: &[(Option<String>, f64, RGBColor)],
+    t_range: Option<(f64, f64)>,
+) -> Res {
+    let (t, v) = union(lines.iter().map(|l| l.1));
+    let (t0, t1) = t_range.or(t).unwrap_or((0.0, 1.0));
+    let (t0, t1) = if t1 > t0 { (t0, t1) } else { (t0, t0 + 1.0) };
+    let (mut lo, mut hi) = v.unwrap_or((0.0, 1.0));
+    for (_, y, _) in hlines {
+        lo = lo.min(*y);
+        hi = hi.max(*y);
+    }
+    let (lo, hi) = padded(lo, hi);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 17))
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(78)
+        .build_cartesian_2d(t0..t1, lo..hi)
+        .map_err(err)?;
+    let span = hi - lo;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc(y_desc)
+        .axis_desc_style((FONT, 15))
+        .label_style((FONT, 13))
+        .y_label_formatter(&|v| tick_label(*v, span))
+        .light_line_style(BLACK.mix(0.06))
+        .draw()
+        .map_err(err)?;
+    for (label, s, c, style) in lines {
+        let c = *c;
+        let pts = s.mean_points();
+        let drawn =
+            match style {
+                Style::Smooth => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+                Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
+                Style::Dashed => {
+                    chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
+                }
+                Style::Envelope => {
+                    chart
+                        .draw_series(s.ranges().into_iter().filter(|r| r.2 > r.1).map(
+                            |(t, a, b)| PathElement::new(vec![(t, a), (t, b)], c.stroke_width(1)),
+                        ))
+                        .map_err(err)?;
+                    chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))
+                }
+            }
+            .map_err(err)?;
+        drawn
+            .label(label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3)));
+    }
+    for (label, y, c) in hlines {
+        let c = *c;
+        let drawn = chart
+            .draw_series(DashedLineSeries::new(
+                vec![(t0, *y), (t1, *y)],
+                8,
+                5,
+                c.stroke_width(2),
+            ))
+            .map_err(err)?;
+        if let Some(label) = label {
+            drawn.label(label.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
+            });
+        }
+    }
+    if !lines.is_empty() {
+        legend(&mut chart)?;
+    }
+    Ok(())
+}
+
+fn joint_name(run: &RunAnalysis, i: usize) -> String {
+    run.joints
+        .get(i)
+        .cloned()
+        .unwrap_or_else(|| format!("joint {}", i + 1))
+}
+
+fn unit_of(run: &RunAnalysis) -> &'static str {
+    // The log does not say which joints are prismatic; revolute is the
+    // overwhelmingly common case for the shipped robots.
+    let _ = run;
+    "rad"
+}
+
+// ---------------------------------------------------------------------------
+// The figures.
+
+struct Joints<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+impl Figure for Joints<'_> {
+    fn size(&self) -> (u32, u32) {
+        let (rows, _) = grid(self.run.plot.q.len());
+        (1400, 60 + 300 * rows as u32)
+    }
+    fn title(&self) -> String {
+        "Joint positions q and references q_d".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .map_err(err)?;
+        let p = &self.run.plot;
+        let t = union(p.q.iter().chain(&p.q_d)).0;
+        let panels = root.split_evenly(grid(p.q.len()));
+        let unit = unit_of(self.run);
+        for (i, area) in panels.iter().enumerate().take(p.q.len()) {
+            let name = joint_name(self.run, i);
+            let mut lines = vec![(format!("q ({name})"), &p.q[i], ACT_COLOR, Style::Smooth)];
+            if let Some(qd) = p.q_d.get(i).filter(|s| !s.is_empty()) {
+                let label = if self
+                    .run
+                    .joint
+                    .as_ref()
+                    .is_some_and(|j| j.reference_is_posture)
+                {
+                    "q_d (null-space posture)"
+                } else {
+                    "q_d"
+                };
+                lines.push((label.to_string(), qd, REF_COLOR, Style::Dashed));
+            }
+            time_panel(area, &name, &format!("q [{unit}]"), &lines, &[], t)?;
+        }
+        Ok(())
+    }
+}
+
+struct Errors<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+impl Figure for Errors<'_> {
+    fn size(&self) -> (u32, u32) {
+        let p = &self.run.plot;
+        let panels = 1 + p.cartesian_error.is_some() as u32 + p.orientation_error.is_some() as u32;
+        (1400, 60 + 340 * panels)
+    }
+    fn title(&self) -> String {
+        "Tracking error".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .map_err(err)?;
+        let p = &self.run.plot;
+        let mut rows: Vec<(String, String, Vec<(String, &Series, RGBColor, Style)>)> = Vec::new();
+        let joint_lines: Vec<_> = p
+            .joint_error
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.is_empty())
+            .map(|(i, s)| (joint_name(self.run, i), s, color(i), Style::Envelope))
+            .collect();
+        if !joint_lines.is_empty() {
+            let posture = self
+                .run
+                .joint
+                .as_ref()
+                .is_some_and(|j| j.reference_is_posture);
+            let t = if posture {
+                "Joint error q_d − q (q_d: the law's null-space posture)"
+            } else {
+                "Joint error q_d − q"
+            };
+            rows.push((t.into(), format!("e [{}]", unit_of(self.run)), joint_lines));
+        }
+        if let Some(s) = &p.cartesian_error {
+            rows.push((
+                "Cartesian position error ‖p_d − p‖".into(),
+                "‖e_p‖ [m]".into(),
+                vec![("position".into(), s, ACT_COLOR, Style::Envelope)],
+            ));
+        }
+        if let Some(s) = &p.orientation_error {
+            rows.push((
+                "Orientation error (angle of R_d Rᵀ)".into(),
+                "θ [rad]".into(),
+                vec![("orientation".into(), s, color(4), Style::Envelope)],
+            ));
+        }
+        let all: Vec<&Series> = rows.iter().flat_map(|r| r.2.iter().map(|l| l.1)).collect();
+        let t = union(all).0;
+        let panels = root.split_evenly((rows.len().max(1), 1));
+        for (area, (title, y, lines)) in panels.iter().zip(&rows) {
+            time_panel(area, title, y, lines, &[], t)?;
+        }
+        Ok(())
+    }
+}
+
+struct EePath<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+/// Two orthonormal axes spanning the plane of the motion and their labels:
+/// world axes when the plane's normal is within ~10° of one, else the
+/// principal directions of the reference path.
+fn plane_axes(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3], String, String) {
+    let n = points.len().max(1) as f64;
+    let mut mean = [0.0; 3];
+    for p in points {
+        for k in 0..3 {
+            mean[k] += p[k] / n;
+        }
+    }
+    let mut c = nalgebra::Matrix3::<f64>::zeros();
+    for p in points {
+        let d = nalgebra::Vector3::new(p[0] - mean[0], p[1] - mean[1], p[2] - mean[2]);
+        c += d * d.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(c);
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let col = |i: usize| {
+        let v = eig.eigenvectors.column(i);
+        [v[0], v[1], v[2]]
+    };
+    let (u, v, normal) = (col(idx[0]), col(idx[1]), col(idx[2]));
+    let names = ["x", "y", "z"];
+    let (k, big) =
+        normal
+            .iter()
+            .enumerate()
+            .map(|(k, x)| (k, x.abs()))
+            .fold(
+                (2, 0.0),
+                |best, (k, x)| if x > best.1 { (k, x) } else { best },
+            );
+    let degenerate = eig.eigenvalues[idx[0]] <= 1e-18 || !big.is_finite();
+    if degenerate || big > 0.985 {
+        let k = if degenerate { 2 } else { k };
+        let (a, b) = match k {
+            0 => (1, 2),
+            1 => (2, 0),
+            _ => (0, 1),
+        };
+        let mut ea = [0.0; 3];
+        let mut eb = [0.0; 3];
+        ea[a] = 1.0;
+        eb[b] = 1.0;
+        return (
+            ea,
+            eb,
+            format!("{} [m]", names[a]),
+            format!("{} [m]", names[b]),
+        );
+    }
+    let fmt = |w: [f64; 3]| format!("({:.2}, {:.2}, {:.2})", w[0], w[1], w[2]);
+    (
+        u,
+        v,
+        format!("along {} [m]", fmt(u)),
+        format!("along {} [m]", fmt(v)),
+    )
+}
+
+impl Figure for EePath<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1000, 1000)
+    }
+    fn title(&self) -> String {
+        "End-effector path vs reference".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let Some(path) = &self.run.plot.path else {
+            return Ok(());
+        };
+        let refs: Vec<[f64; 3]> = path.points.iter().map(|p| p.1).collect();
+        let (u, v, ul, vl) = plane_axes(&refs);
+        let proj = |p: &[f64; 3]| {
+            (
+                p[0] * u[0] + p[1] * u[1] + p[2] * u[2],
+                p[0] * v[0] + p[1] * v[1] + p[2] * v[2],
+            )
+        };
+        let r: Vec<(f64, f64)> = path.points.iter().map(|p| proj(&p.1)).collect();
+        let a: Vec<(f64, f64)> = path.points.iter().map(|p| proj(&p.2)).collect();
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y) in r.iter().chain(&a) {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        // Equal scales on both axes.
+        let half = ((x1 - x0).max(y1 - y0) * 0.55).max(1e-6);
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(ul)
+            .y_desc(vl)
+            .axis_desc_style((FONT, 15))
+            .label_style((FONT, 13))
+            .x_label_formatter(&|v| tick_label(*v, 2.0 * half))
+            .y_label_formatter(&|v| tick_label(*v, 2.0 * half))
+            .light_line_style(BLACK.mix(0.06))
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(DashedLineSeries::new(
+                r.clone(),
+                10,
+                6,
+                REF_COLOR.stroke_width(3),
+            ))
+            .map_err(err)?
+            .label("reference p_d")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], REF_COLOR.stroke_width(3))
+            });
+        chart
+            .draw_series(LineSeries::new(a.clone(), ACT_COLOR.stroke_width(2)))
+            .map_err(err)?
+            .label("end effector p")
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], ACT_COLOR.stroke_width(3))
+            });
+        if let (Some(s), Some(e)) = (a.first(), a.last()) {
+            chart
+                .draw_series([Circle::new(*s, 6, ACT_COLOR.filled())])
+                .map_err(err)?
+                .label("start")
+                .legend(|(x, y)| Circle::new((x + 11, y), 5, ACT_COLOR.filled()));
+            chart
+                .draw_series([TriangleMarker::new(*e, 8, BLACK.filled())])
+                .map_err(err)?
+                .label("end")
+                .legend(|(x, y)| TriangleMarker::new((x + 11, y), 6, BLACK.filled()));
+        }
+        legend(&mut chart)
+    }
+}
+
+struct Effort<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+impl Figure for Effort<'_> {
+    fn size(&self) -> (u32, u32) {
+        let (rows, _) = grid(self.run.plot.tau.len());
+        (1400, 60 + 300 * rows as u32)
+    }
+    fn title(&self) -> String {
+        "Applied torques τ and effort limits".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .map_err(err)?;
+        let p = &self.run.plot;
+        let t = union(&p.tau).0;
+        let panels = root.split_evenly(grid(p.tau.len()));
+        for (i, area) in panels.iter().enumerate().take(p.tau.len()) {
+            let name = joint_name(self.run, i);
+            let lines = vec![(format!("τ ({name})"), &p.tau[i], color(i), Style::Thin)];
+            let limit = self
+                .run
+                .effort
+                .limits
+                .as_ref()
+                .and_then(|l| l.get(i).copied().flatten());
+            let h: Vec<(Option<String>, f64, RGBColor)> = match limit {
+                Some(l) => vec![
+                    (Some(format!("±limit {}", num(l))), l, BLACK),
+                    (None, -l, BLACK),
+                ],
+                None => Vec::new(),
+            };
+            time_panel(area, &name, "τ [N·m]", &lines, &h, t)?;
+        }
+        Ok(())
+    }
+}
+
+struct Lateness<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+impl Figure for Lateness<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1400, 560)
+    }
+    fn title(&self) -> String {
+        "Wake-up lateness of the plant".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let Some(s) = &self.run.plot.lateness else {
+            return Ok(());
+        };
+        let title = format!("{} — {}", self.title(), self.caption);
+        time_panel(
+            root,
+            &title,
+            "lateness [µs]",
+            &[(
+                "wake-up lateness (min/max per bucket)".into(),
+                s,
+                ACT_COLOR,
+                Style::Envelope,
+            )],
+            &[],
+            None,
+        )
+    }
+}
+
+struct Percentiles<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+/// "99.9%" for x = 1/(1 − p) = 1000.
+fn percentile_label(x: f64) -> String {
+    if x <= 1.0 {
+        return "0%".into();
+    }
+    let p = 100.0 * (1.0 - 1.0 / x);
+    let digits = ((x.log10().floor() as i32) - 2).clamp(0, 6) as usize;
+    let s = format!("{p:.digits$}");
+    format!("{s}%")
+}
+
+impl Figure for Percentiles<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1400, 800)
+    }
+    fn title(&self) -> String {
+        "Latency by percentile".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let curves: Vec<(String, Vec<(f64, f64)>)> = self
+            .run
+            .latency
+            .iter()
+            .filter(|r| r.curve.len() >= 2)
+            .map(|r| {
+                let count = r.stats.count.max(2) as f64;
+                let pts: Vec<(f64, f64)> = r
+                    .curve
+                    .iter()
+                    .map(|&(q, v)| {
+                        (
+                            if q < 1.0 {
+                                (1.0 / (1.0 - q)).min(count)
+                            } else {
+                                count
+                            },
+                            v,
+                        )
+                    })
+                    .collect();
+                (format!("{} ({})", r.key, r.source.label()), pts)
+            })
+            .collect();
+        let x_max = curves
+            .iter()
+            .flat_map(|c| c.1.iter().map(|p| p.0))
+            .fold(10.0f64, f64::max)
+            .max(10.0);
+        let x_max = 10f64.powf(x_max.log10().ceil());
+        let y_max = curves
+            .iter()
+            .flat_map(|c| c.1.iter().map(|p| p.1))
+            .fold(0.0f64, f64::max);
+        let y_max = if y_max > 0.0 { y_max * 1.08 } else { 1.0 };
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(80)
+            .build_cartesian_2d((1.0..x_max).log_scale(), 0.0..y_max)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("percentile (log scale of 1/(1 − p))")
+            .y_desc("latency [µs]")
+            .axis_desc_style((FONT, 15))
+            .label_style((FONT, 13))
+            .x_label_formatter(&|x| percentile_label(*x))
+            .y_label_formatter(&|v| tick_label(*v, y_max))
+            .light_line_style(BLACK.mix(0.06))
+            .draw()
+            .map_err(err)?;
+        for (i, (label, pts)) in curves.iter().enumerate() {
+            let c = color(i);
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(err)?
+                .label(label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.5))
+            .label_font((FONT, 14))
+            .draw()
+            .map_err(err)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels() {
+        assert_eq!(percentile_label(1.0), "0%");
+        assert_eq!(percentile_label(10.0), "90%");
+        assert_eq!(percentile_label(100.0), "99%");
+        assert_eq!(percentile_label(1000.0), "99.9%");
+        assert_eq!(percentile_label(1e4), "99.99%");
+        assert_eq!(tick_label(0.25, 1.0), "0.25");
+        assert_eq!(tick_label(-3.4e-21, 1e-5), "0");
+        assert_eq!(tick_label(2e-5, 1e-4), "2.0e-5");
+        assert_eq!(padded(1.0, 1.0).0 < 1.0, true);
+    }
+
+    #[test]
+    fn plane_of_a_tilted_circle_and_of_a_horizontal_one() {
+        let circle = |n: [f64; 3]| -> Vec<[f64; 3]> {
+            let n = nalgebra::Vector3::from(n).normalize();
+            let a = n.cross(&nalgebra::Vector3::x()).normalize();
+            let b = n.cross(&a);
+            (0..100)
+                .map(|k| {
+                    let t = k as f64 * 0.0628;
+                    let p = a * t.cos() * 0.1 + b * t.sin() * 0.1;
+                    [p.x + 0.5, p.y, p.z + 0.3]
+                })
+                .collect()
+        };
+        let (u, v, ul, _) = plane_axes(&circle([0.0, 0.0, 1.0]));
+        assert_eq!((u, v), ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+        assert_eq!(ul, "x [m]");
+        let (u, v, ul, _) = plane_axes(&circle([0.0, 1.0, 1.0]));
+        let n = nalgebra::Vector3::from(u).cross(&nalgebra::Vector3::from(v));
+        assert!((n.y.abs() - 0.5f64.sqrt()).abs() < 1e-6, "{n}");
+        assert!(ul.starts_with("along"));
+    }
+}
