@@ -498,6 +498,12 @@ fn a_time_window_restricts_every_figure() {
 /// The golden log rewritten with small chunks (same records), so a cut can
 /// fall inside a chunk with several complete chunks before it.
 fn rechunked(src: &Path, chunk: u64) -> Vec<u8> {
+    rewritten(src, chunk, |_| true)
+}
+
+/// `src` rewritten with chunks of `chunk` bytes, keeping the messages
+/// `keep` accepts.
+fn rewritten(src: &Path, chunk: u64, keep: impl Fn(&mcap::Message<'_>) -> bool) -> Vec<u8> {
     let bytes = std::fs::read(src).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let mut w = mcap::WriteOptions::new()
@@ -517,6 +523,9 @@ fn rechunked(src: &Path, chunk: u64) -> Vec<u8> {
     let mut ids = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        if !keep(&m) {
+            continue;
+        }
         let id = *ids.entry(m.channel.topic.clone()).or_insert_with(|| {
             let s = m.channel.schema.as_ref().unwrap();
             let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
@@ -1065,4 +1074,30 @@ fn inflate_zlib(z: &[u8]) -> Vec<u8> {
         "Adler-32"
     );
     out
+}
+
+#[test]
+fn unanswered_states_are_missed_commands_and_lost_records_are_drops() {
+    let g = quintic();
+    let period = g.exp.period_ns;
+    // A realtime controller that skipped states 10..20 (it answers only the
+    // newest state it sees): no reference for them. That is not a loss.
+    let skipped = rewritten(&g.path, 1 << 20, |m| {
+        !(m.channel.topic == "/reference/joint_states"
+            && (10 * period..20 * period).contains(&m.log_time))
+    });
+    let run =
+        analysis::analyze_bytes("skipped.mcap", &skipped, &AnalyzeOptions::default()).unwrap();
+    assert_eq!(run.dropped_messages, 0, "{:?}", run.dropped_per_topic);
+    // A controller record lost on the way (its timing and status gone):
+    // that is a drop, on each contiguous topic.
+    let lost = rewritten(&g.path, 1 << 20, |m| {
+        !(matches!(
+            m.channel.topic.as_str(),
+            "/timing/controller" | "/controller/status"
+        ) && (30..33).contains(&m.sequence))
+    });
+    let run = analysis::analyze_bytes("lost.mcap", &lost, &AnalyzeOptions::default()).unwrap();
+    assert_eq!(run.dropped_messages, 6, "{:?}", run.dropped_per_topic);
+    assert_eq!(run.dropped_per_topic["/timing/controller"], 3);
 }

@@ -66,10 +66,15 @@ impl Topic {
     fn name(self) -> &'static str {
         TOPICS[self.index()].1
     }
-    /// Topics written for every record (so a sequence gap is a loss).
-    /// `/reference/ee_pose` exists only for commands with a Cartesian target.
+    /// Topics whose sequence numbers are contiguous when nothing is lost
+    /// (so a gap is a loss). `/reference/ee_pose` exists only for commands
+    /// with a Cartesian target; `/reference/joint_states` is numbered by the
+    /// state it answers, and a realtime controller answers only the newest
+    /// state it sees, so its gaps are missed commands (counted as such),
+    /// not losses — the controller's own records are checked on
+    /// `/timing/controller`.
     fn contiguous(self) -> bool {
-        self != Topic::RefEePose
+        !matches!(self, Topic::RefEePose | Topic::RefJointStates)
     }
 }
 
