@@ -659,7 +659,7 @@ pub fn run_controller(
     )?;
     let pipe = telemetry::<ControllerRecord>(exp, opts)?;
     let mut ins = ControllerInstruments::new(Some(pipe));
-    let rt = if realtime {
+    let mut rt = if realtime {
         Some(rt::apply(&rt_settings(
             exp,
             exp.realtime.controller_core,
@@ -668,6 +668,16 @@ pub fn run_controller(
     } else {
         None
     };
+    if let Some(r) = rt.as_mut().filter(|r| r.fifo) {
+        let share = match strategy {
+            WaitStrategy::Spin => 1.0,
+            WaitStrategy::Hybrid { margin_ns } => margin_ns as f64 / exp.period_ns as f64,
+            WaitStrategy::Event => 0.0,
+        };
+        if let Some(w) = rt::spin_throttle_warning(share.min(1.0), rt::rt_bandwidth_limit()) {
+            r.warnings.push(w);
+        }
+    }
     let expected = handshake_of(exp);
     let inject = opts.inject_nan;
     let silence = (exp.period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS);

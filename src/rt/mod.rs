@@ -20,5 +20,8 @@ pub mod wait;
 
 pub use clock::{PeriodicClock, Wakeup, now_ns, sleep_until_ns};
 pub use hist::{LatencyHistogram, LatencyStats};
-pub use sched::{DmaLatencyGuard, RtError, RtReport, RtSettings, SchedPolicy, apply};
+pub use sched::{
+    DmaLatencyGuard, RtError, RtReport, RtSettings, SchedPolicy, apply, rt_bandwidth_limit,
+    spin_throttle_warning,
+};
 pub use wait::WaitStrategy;
