@@ -155,21 +155,12 @@ fn generate(path: &Path, minutes: f64) {
     }
     for (source, h) in &hists {
         let s = h.stats();
-        let us = |v: u64| v as f64 / 1e3;
-        let msg = torqueloop::log::ros::Histogram {
-            source: source.to_string(),
-            metric: h.name().to_string(),
-            count: s.count,
-            min_us: us(s.min_ns),
-            p50_us: us(s.p50_ns),
-            p90_us: us(s.p90_ns),
-            p99_us: us(s.p99_ns),
-            p999_us: us(s.p999_ns),
-            p9999_us: us(s.p9999_ns),
-            max_us: us(s.max_ns),
-            mean_us: s.mean_ns / 1e3,
-            hdr_v2: torqueloop::rt::hist::encode_v2(h.histogram()),
-        };
+        let msg = torqueloop::log::ros::Histogram::from_stats(
+            source,
+            h.name(),
+            &s,
+            torqueloop::rt::hist::encode_v2(h.histogram()),
+        );
         log.write_histogram(&msg, exp.ticks * period, t0).unwrap();
     }
     log.write_event(

@@ -353,6 +353,31 @@ pub struct Histogram {
 }
 
 impl Histogram {
+    /// The message for `stats` of `source`'s `metric`, with the histogram's
+    /// V2 encoding (values in ns; the fields in µs).
+    pub fn from_stats(
+        source: &str,
+        metric: &str,
+        s: &crate::rt::LatencyStats,
+        hdr_v2: Vec<u8>,
+    ) -> Self {
+        let us = |v: u64| v as f64 / 1e3;
+        Self {
+            source: source.to_string(),
+            metric: metric.to_string(),
+            count: s.count,
+            min_us: us(s.min_ns),
+            p50_us: us(s.p50_ns),
+            p90_us: us(s.p90_ns),
+            p99_us: us(s.p99_ns),
+            p999_us: us(s.p999_ns),
+            p9999_us: us(s.p9999_ns),
+            max_us: us(s.max_ns),
+            mean_us: s.mean_ns / 1e3,
+            hdr_v2,
+        }
+    }
+
     pub const NAME: &'static str = "torqueloop_msgs/msg/Histogram";
     const DEF: &'static str = "\
 # A latency histogram of one loop metric, recorded in the loop process.

@@ -502,21 +502,7 @@ impl Recorder {
             report_kind::HISTOGRAM => match hist::decode_v2(msg.data()) {
                 Ok(h) => {
                     let s = hist::LatencyStats::of(&h);
-                    let us = |v: u64| v as f64 / 1e3;
-                    let m = Histogram {
-                        source: source.into(),
-                        metric: name.clone(),
-                        count: s.count,
-                        min_us: us(s.min_ns),
-                        p50_us: us(s.p50_ns),
-                        p90_us: us(s.p90_ns),
-                        p99_us: us(s.p99_ns),
-                        p999_us: us(s.p999_ns),
-                        p9999_us: us(s.p9999_ns),
-                        max_us: us(s.max_ns),
-                        mean_us: s.mean_ns / 1e3,
-                        hdr_v2: msg.data().to_vec(),
-                    };
+                    let m = Histogram::from_stats(source, &name, &s, msg.data().to_vec());
                     let t = self.last_tick.saturating_mul(self.period_ns);
                     self.log.write_histogram(&m, t, now_ns())?;
                     let path = hgrm_path(&self.path, source, &name);
