@@ -435,6 +435,54 @@ fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
 }
 
 #[test]
+fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
+    let _g = serial();
+    let dir = tempdir("termctl");
+    let (cfg, name) = experiment_copy(&dir, "panda_opspace_circle.toml", "termctl", "");
+    let log = dir.join("termctl.mcap");
+    let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
+    let mut run = spawn(&args, &dir);
+    let controller = child_pid(&run, "controller");
+    std::thread::sleep(Duration::from_millis(1500));
+    // Only the controller: it asks the plant to end the run.
+    signal(controller, libc::SIGTERM);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "run did not stop");
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let took = t0.elapsed();
+    let mut out = String::new();
+    run.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let mut err = String::new();
+    run.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    eprintln!("SIGTERM to the controller: everything stopped after {took:?}");
+    assert_eq!(code(&status), 0, "{out}\n{err}");
+    assert!(
+        out.contains("recorder exit code 0, plant exit code 0, controller exit code 0"),
+        "{out}\n{err}"
+    );
+    assert!(took < Duration::from_secs(1), "stopping took {took:?}");
+    let l = read_log(&log);
+    assert!(l.clean && l.finalized, "finalized with its summary");
+    // The plant stopped early (the experiment is 5 s) and not in safe mode.
+    let ticks = l.timing.len();
+    assert!(ticks > 1000 && ticks < 4000, "{ticks} ticks");
+    assert!(l.of_kind("safe_mode_enter").is_empty(), "{out}");
+    assert!(
+        wait_until(Duration::from_secs(2), || existing_services(&name)
+            .unwrap()
+            .is_empty()),
+        "left behind: {:?}",
+        existing_services(&name)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
     let _g = serial();
     let dir = tempdir("killall");

@@ -66,8 +66,12 @@ pub mod command_flags {
     /// The Cartesian target's orientation is part of the task (else only
     /// its position is tracked and `quat_d` is informative).
     pub const ORIENTATION: u32 = 1 << 4;
+    /// The controller stops on request (SIGINT/SIGTERM): not a command to
+    /// apply but a request to end the run — the plant marks its next state
+    /// final, as on its own SIGTERM.
+    pub const STOP: u32 = 1 << 5;
     /// All flags defined so far.
-    pub const ALL: u32 = SATURATED | SINGULAR | NONFINITE_GUARD | IK_FAILED | ORIENTATION;
+    pub const ALL: u32 = SATURATED | SINGULAR | NONFINITE_GUARD | IK_FAILED | ORIENTATION | STOP;
 }
 
 /// A slice does not fit the message's joint arrays.
@@ -566,7 +570,7 @@ mod tests {
     #[test]
     fn flags_are_distinct_bits() {
         assert_eq!(state_flags::ALL.count_ones(), 3);
-        assert_eq!(command_flags::ALL.count_ones(), 5);
+        assert_eq!(command_flags::ALL.count_ones(), 6);
         let mut s = StateMsg::zeroed();
         assert!(!s.is_final());
         s.set_flags(state_flags::FINAL | state_flags::SATURATED);

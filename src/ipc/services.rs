@@ -75,7 +75,7 @@ use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactor
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::service_name::ServiceName;
 
-use super::messages::{CommandMsg, StateMsg};
+use super::messages::{CommandMsg, StateMsg, command_flags};
 use super::termination::{StopToken, install_termination_handler};
 use super::waiting::{WaitOutcome, wait_for};
 use crate::rt::WaitStrategy;
@@ -732,6 +732,8 @@ struct SubscriberStats {
     skipped: Cell<u64>,
     ignored: Cell<u64>,
     peer_gone: Cell<u64>,
+    /// A command with [`command_flags::STOP`] was seen.
+    stop: Cell<bool>,
 }
 
 fn bump(c: &Cell<u64>, n: u64) {
@@ -1072,7 +1074,10 @@ impl CommandSubscriber {
     #[inline]
     pub fn try_receive_answer(&self, seq: u64) -> Option<CommandMsg> {
         self.scan(|m| {
-            if m.answers_seq == seq {
+            if m.flags & command_flags::STOP != 0 {
+                self.stats.stop.set(true);
+                None
+            } else if m.answers_seq == seq {
                 bump(&self.stats.received, 1);
                 Some(m)
             } else {
@@ -1080,6 +1085,14 @@ impl CommandSubscriber {
                 None
             }
         })
+    }
+
+    /// A controller asked to end the run (a command with
+    /// [`command_flags::STOP`] arrived through
+    /// [`try_receive_answer`](Self::try_receive_answer)). Real-time safe.
+    #[inline]
+    pub fn stop_requested(&self) -> bool {
+        self.stats.stop.get()
     }
 
     /// Messages returned so far.

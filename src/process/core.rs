@@ -638,6 +638,14 @@ impl ControllerCore {
         &self.out
     }
 
+    /// The request to end the run that a controller stopped by SIGINT or
+    /// SIGTERM publishes: its last command with [`command_flags::STOP`]
+    /// (never applied; the plant ends the run on it).
+    pub fn stop_request(&mut self) -> &mut CommandMsg {
+        self.cmd.flags |= command_flags::STOP;
+        &mut self.cmd
+    }
+
     /// Computes the command answering `state`, received at `received_ns`.
     /// The caller stamps `t_sent_ns` just before publishing.
     pub fn answer(&mut self, state: &StateMsg, received_ns: u64) -> &mut CommandMsg {

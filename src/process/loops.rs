@@ -538,7 +538,10 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                 core.controller_died();
             }
             core.tick(cmd.as_ref(), 0);
-            let last = k + 1 == exp.ticks || crate::ipc::termination_requested();
+            // Our own SIGINT/SIGTERM, or the controller's (its stop request).
+            let last = k + 1 == exp.ticks
+                || crate::ipc::termination_requested()
+                || commands.stop_requested();
             if last {
                 interrupted = k + 1 != exp.ticks;
                 core.mark_final();
@@ -576,6 +579,7 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                         LOCKSTEP_SLICE_NS,
                     ) {
                         WaitOutcome::Received(c) => break Some(c),
+                        WaitOutcome::Timeout if commands.stop_requested() => break None,
                         WaitOutcome::Timeout if monitor.deaths() != deaths => {
                             return Err(ProcessError::ControllerDied { tick: seq });
                         }
@@ -759,6 +763,9 @@ pub fn run_controller(
             }
             WaitOutcome::Terminated if crate::ipc::termination_requested() => {
                 interrupted = true;
+                // Stopping one process stops the experiment: ask the plant
+                // to end the run (it marks its next state final).
+                commands.publish_now(core.stop_request())?;
                 break;
             }
             WaitOutcome::Terminated => {
