@@ -8,6 +8,7 @@
 
 use std::path::Path;
 
+use torqueloop::analysis::{self, AnalyzeOptions};
 use torqueloop::config::{Experiment, Overrides};
 use torqueloop::dynamics::{self, Data};
 use torqueloop::model::Model;
@@ -56,6 +57,21 @@ pub fn urdf(data: &[u8]) {
     if let Ok(model) = load_urdf_str(text, "fuzz.urdf").and_then(|b| b.build()) {
         smoke(&model);
     }
+}
+
+/// `mcap_reader`: the bytes as a run log, through the reader and every CDR
+/// view of the torqueloop topics (`reader::fuzz_one`), then through the
+/// whole analysis `torqueloop analyze` runs, plot series included. (Effort
+/// limits are off: they write the attached robot files to a temporary
+/// directory, and their loaders have their own targets.)
+pub fn mcap_reader(data: &[u8]) {
+    let _ = torqueloop::log::reader::fuzz_one(data);
+    let opts = AnalyzeOptions {
+        collect_plots: true,
+        effort_limits: false,
+        ..AnalyzeOptions::default()
+    };
+    let _ = analysis::analyze_bytes("fuzz.mcap", data, &opts);
 }
 
 /// What every command does first with a loaded model: kinematics, mass

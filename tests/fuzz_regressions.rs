@@ -106,13 +106,11 @@ fn urdf_inputs_return() {
     assert!(n > 0, "tests/data/fuzz/urdf/ is empty");
 }
 
-// Slot for the MCAP reader's target: once `fuzz/entries.rs` has
-// `mcap_reader(data: &[u8])` (see fuzz/Cargo.toml), add
-//
-// #[test]
-// fn mcap_reader_inputs_return() {
-//     replay("mcap_reader", entries::mcap_reader);
-// }
+#[test]
+fn mcap_reader_inputs_return() {
+    let n = replay("mcap_reader", entries::mcap_reader);
+    assert!(n > 0, "tests/data/fuzz/mcap_reader/ is empty");
+}
 
 #[test]
 fn the_shipped_files_load_through_the_fuzz_entries() {

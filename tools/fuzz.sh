@@ -19,7 +19,7 @@ cd "$(dirname "$0")/.."
 
 seconds="${1:-240}"
 shift || true
-TARGETS=(experiment_config robot_file urdf) # mcap_reader: see fuzz/Cargo.toml
+TARGETS=(experiment_config robot_file urdf mcap_reader)
 if [ "$#" -gt 0 ]; then
     TARGETS=("$@")
 fi
@@ -33,6 +33,20 @@ seed() {
         experiment_config) cp -f configs/*.toml "$dir"/ ;;
         robot_file) cp -f configs/robots/*.toml "$dir"/ ;;
         urdf) cp -f configs/robots/*.urdf "$dir"/ ;;
+        mcap_reader)
+            # Short lockstep logs of a joint-space and a Cartesian run, and
+            # each cut in half (no summary, a chunk cut short).
+            if [ ! -f "$dir/quintic.mcap" ]; then
+                cargo run --quiet --release -- run configs/planar2r_quintic_computed_torque.toml \
+                    --clock lockstep --duration 0.02 --out "$dir/quintic.mcap" >/dev/null
+                cargo run --quiet --release -- run configs/planar2r_circle_computed_torque.toml \
+                    --clock lockstep --duration 0.02 --out "$dir/circle.mcap" >/dev/null
+                rm -f "$dir"/*.hgrm
+                for f in quintic circle; do
+                    head -c "$(($(stat -c %s "$dir/$f.mcap") / 2))" "$dir/$f.mcap" >"$dir/$f-cut.mcap"
+                done
+            fi
+            ;;
     esac
     if [ -d "tests/data/fuzz/$target" ]; then
         find "tests/data/fuzz/$target" -type f -exec cp -f {} "$dir"/ \;
@@ -42,7 +56,9 @@ seed() {
 for t in "${TARGETS[@]}"; do
     seed "$t"
     echo "== $t: ${seconds} s"
+    max_len=16384
+    [ "$t" = mcap_reader ] && max_len=131072 # the seed logs are 10-20 KiB
     cargo +nightly fuzz run -s "$sanitizer" "$t" "fuzz/corpus/$t" -- \
-        -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=16384 \
+        -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len="$max_len" \
         -dict="fuzz/dict/$t.dict" -print_final_stats=1
 done

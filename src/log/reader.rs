@@ -387,6 +387,7 @@ fn inner_chunk<S: RecordSink>(
     messages: &mut u64,
 ) -> Result<(), String> {
     let uncompressed = chunk_uncompressed_size(body).ok_or("short chunk header")?;
+    check_uncompressed_framing(body)?;
     let total = OPCODE_LEN_SIZE + body.len();
     let buf = inner.insert(total);
     buf[0] = op::CHUNK;
@@ -411,6 +412,53 @@ fn inner_chunk<S: RecordSink>(
         return Err(format!(
             "its records hold {produced} of the {uncompressed} bytes its header declares"
         ));
+    }
+    Ok(())
+}
+
+/// For a chunk stored without compression: its records must tile its
+/// records field exactly. mcap 0.26's linear reader subtracts a record's
+/// length from the bytes left without checking, so a record that overruns
+/// the chunk underflows (a panic in builds with overflow checks, garbage
+/// reads without; found by fuzzing, `tests/data/fuzz/mcap_reader/`).
+/// Compressed chunks are checked by the decompressor and the reader.
+fn check_uncompressed_framing(body: &[u8]) -> Result<(), String> {
+    let u32_at = |at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(
+            body.get(at..at.checked_add(4)?)?.try_into().ok()?,
+        ))
+    };
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            body.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    // start time, end time, uncompressed size (8 each), crc (4), then the
+    // compression name (u32 length + bytes) and the records (u64 length +
+    // bytes).
+    let name_len = u32_at(28).ok_or("short chunk header")? as usize;
+    let records_at = 32usize
+        .checked_add(name_len)
+        .ok_or("bad compression name")?;
+    if body.get(32..records_at).ok_or("short chunk header")? != b"" {
+        return Ok(());
+    }
+    let declared = u64_at(records_at).ok_or("short chunk header")?;
+    let mut rest = body
+        .get(records_at + 8..)
+        .filter(|r| declared <= r.len() as u64)
+        .map(|r| &r[..declared as usize])
+        .ok_or_else(|| format!("its records field of {declared} bytes overruns the chunk"))?;
+    while !rest.is_empty() {
+        let len = rest
+            .get(1..OPCODE_LEN_SIZE)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_le_bytes)
+            .ok_or("a record header is cut short")?;
+        if len > (rest.len() - OPCODE_LEN_SIZE) as u64 {
+            return Err(format!("a record of {len} bytes overruns the chunk"));
+        }
+        rest = &rest[OPCODE_LEN_SIZE + len as usize..];
     }
     Ok(())
 }
