@@ -236,10 +236,12 @@ const ACT_COLOR: RGBColor = RGBColor(31, 119, 180);
 
 /// A range that is never empty, padded by 5 %.
 fn padded(lo: f64, hi: f64) -> (f64, f64) {
-    if !(lo.is_finite() && hi.is_finite()) {
+    let span = hi - lo;
+    // Finite values can still span more than f64 holds (±1e308 in a
+    // damaged log): plotters would never finish its key points.
+    if !(lo.is_finite() && hi.is_finite() && span.is_finite()) {
         return (0.0, 1.0);
     }
-    let span = hi - lo;
     if span <= 0.0 || span < 1e-12 * hi.abs().max(lo.abs()) {
         let d = if lo == 0.0 { 1e-9 } else { lo.abs() * 0.05 };
         return (lo - d, hi + d);
@@ -625,6 +627,12 @@ impl Figure for EePath<'_> {
         // Equal scales on both axes.
         let half = ((x1 - x0).max(y1 - y0) * 0.55).max(1e-6);
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        // A path beyond f64's range (a damaged log): draw an empty frame.
+        let (half, cx, cy) = if (half + cx.abs() + cy.abs()).is_finite() {
+            (half, cx, cy)
+        } else {
+            (1.0, 0.0, 0.0)
+        };
         let mut chart = ChartBuilder::on(root)
             .caption(format!("{} — {}", self.title(), self.caption), (FONT, 22))
             .margin(12)
@@ -857,6 +865,14 @@ impl Figure for Percentiles<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_ranges_stay_finite_for_values_spanning_more_than_f64() {
+        let (lo, hi) = padded(-1e308, 1e308);
+        assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{lo} {hi}");
+        let (lo, hi) = padded(1.0, 1.0);
+        assert!(lo < 1.0 && hi > 1.0);
+    }
 
     #[test]
     fn labels() {

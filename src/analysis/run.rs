@@ -412,7 +412,9 @@ impl<'a> RunAnalyzer<'a> {
     fn slot(&mut self, tick: u64, n: usize) -> Option<usize> {
         let period_ns = self.period_ns.unwrap_or(1);
         if self.ring.is_none() {
-            if n == 0 || n > 4096 {
+            // The writer never logs more than MAX_DOF joints; more is a
+            // damaged file (and would size the ring and the plots by it).
+            if n == 0 || n > crate::ipc::MAX_DOF {
                 return None;
             }
             self.ring = Some(Ring::new(n));
@@ -627,7 +629,10 @@ impl<'a> RunAnalyzer<'a> {
             "drop" => self.drop_events += 1,
             "safe_mode_enter" => self.safe_mode_enter_events += 1,
             "end" => self.end_event = true,
-            "incomplete" => self.incomplete_events.push(e.detail.clone()),
+            // A real log has one; a damaged one could hold millions.
+            "incomplete" if self.incomplete_events.len() < 8 => {
+                self.incomplete_events.push(e.detail.clone())
+            }
             _ => {}
         }
         if self.events.len() < MAX_EVENT_ROWS {
@@ -703,7 +708,9 @@ impl<'a> RunAnalyzer<'a> {
                 self.malformed
             ));
         }
-        let dropped_messages: u64 = dropped_per_topic.values().sum();
+        let dropped_messages = dropped_per_topic
+            .values()
+            .fold(0u64, |a, &b| a.saturating_add(b));
         for d in &self.incomplete_events {
             notes.push(format!("recorder: {d}"));
         }
@@ -733,7 +740,13 @@ impl<'a> RunAnalyzer<'a> {
                     ring.late
                 ));
             }
-            if eval.paired > 0 {
+            if eval.paired > 0 && eval.joint.samples == 0 {
+                notes.push(
+                    "no tick after the transient / in the time window: no joint tracking errors"
+                        .into(),
+                );
+            }
+            if eval.paired > 0 && eval.joint.samples > 0 {
                 if posture {
                     notes.push(format!(
                         "the {} law is Cartesian: the joint errors are against its null-space posture, not a trajectory",
@@ -1009,7 +1022,7 @@ impl LogVisitor for RunAnalyzer<'_> {
                         .and_then(|v| v.get("dropped").and_then(|d| d.as_u64()))
                 };
                 if let (Some(a), Some(b)) = (dropped("plant"), dropped("controller")) {
-                    self.meta.recorder_dropped = Some(a + b);
+                    self.meta.recorder_dropped = Some(a.saturating_add(b));
                 }
             }
             _ => {}

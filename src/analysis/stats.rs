@@ -94,7 +94,8 @@ impl SeqCheck {
         self.messages += 1;
         if let Some(n) = self.next {
             if seq > n {
-                self.missing += seq - n;
+                // Saturating: damaged files can hold any sequence numbers.
+                self.missing = self.missing.saturating_add(seq - n);
             } else if seq < n {
                 self.backwards += 1;
             }
