@@ -1278,15 +1278,16 @@ impl PeerMonitor {
                     Ok((node, factory))
                 };
                 let (_node, factory) = match setup() {
-                    Ok(v) => {
-                        let _ = ready_tx.send(Ok(()));
-                        v
-                    }
+                    Ok(v) => v,
                     Err(e) => {
                         let _ = ready_tx.send(Err(e));
                         return;
                     }
                 };
+                // Ready after the first poll, so a caller's baseline of
+                // `deaths()` already includes writers that were dead before
+                // it started.
+                let mut ready = Some(ready_tx);
                 let mut writer_nodes = Vec::with_capacity(4);
                 let mut prev_nodes = Vec::with_capacity(4);
                 // The writer node whose death was counted last.
@@ -1357,6 +1358,9 @@ impl PeerMonitor {
                     prev_nodes.extend(writer_nodes.iter().copied());
                     sh.writers.store(writers, Relaxed);
                     sh.polls.fetch_add(1, Relaxed);
+                    if let Some(tx) = ready.take() {
+                        let _ = tx.send(Ok(()));
+                    }
                     std::thread::sleep(interval);
                 }
             })

@@ -461,6 +461,8 @@ impl PlantCore {
             self.controller_deaths += 1;
             events |= plant_events::CONTROLLER_DEAD;
             trigger = Some(SafeReason::ControllerDead);
+            // Not a command to count towards resuming.
+            good = None;
         }
         if self.safety.velocity_limit_trigger && self.plant.velocity_violation().is_some() {
             events |= plant_events::VELOCITY_LIMIT;

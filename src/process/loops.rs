@@ -183,7 +183,9 @@ pub struct PlantTick<'a> {
     pub scheduled_ns: u64,
     pub woke_ns: u64,
     pub done_ns: u64,
-    /// The command applied in this tick, if one answered the state.
+    /// The fresh command of this tick (one answering the previous state),
+    /// if any. It was applied unless the plant rejected it or is in safe
+    /// mode: see `events` (a rejected command is not a missed one).
     pub applied: Option<&'a CommandMsg>,
     /// Publish time of the state that command answered.
     pub answered_pub_ns: u64,
@@ -508,6 +510,9 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
         match commands.wait_for_answer_timeout(0, WaitStrategy::Event, 20_000_000) {
             WaitOutcome::Received(c) => break c,
             WaitOutcome::Terminated => return Ok(finish(&core, ins, rt, true, 0)),
+            WaitOutcome::Timeout if commands.stop_requested() => {
+                return Ok(finish(&core, ins, rt, true, 0));
+            }
             WaitOutcome::Timeout if now_ns() - start > STARTUP_TIMEOUT_NS => {
                 return Err(ProcessError::NoController {
                     experiment: exp.name.clone(),
@@ -523,6 +528,9 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
     let mut interrupted = false;
     let mut overruns = 0;
     let mut pending = Some(first);
+    // Lockstep: the controller died or fell silent (the run ends, its log
+    // and reports are still flushed).
+    let mut lost = None;
     // Deaths already seen (a controller that died before this run started
     // and was cleaned up does not count).
     let mut deaths = monitor.deaths();
@@ -581,10 +589,12 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                         WaitOutcome::Received(c) => break Some(c),
                         WaitOutcome::Timeout if commands.stop_requested() => break None,
                         WaitOutcome::Timeout if monitor.deaths() != deaths => {
-                            return Err(ProcessError::ControllerDied { tick: seq });
+                            lost = Some(ProcessError::ControllerDied { tick: seq });
+                            break None;
                         }
                         WaitOutcome::Timeout if now_ns() - waited > LOCKSTEP_ANSWER_TIMEOUT_NS => {
-                            return Err(ProcessError::ControllerLost { tick: seq });
+                            lost = Some(ProcessError::ControllerLost { tick: seq });
+                            break None;
                         }
                         WaitOutcome::Timeout => {}
                         WaitOutcome::Terminated => break None,
@@ -592,7 +602,7 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
                 },
             };
             let Some(cmd) = cmd else {
-                interrupted = true;
+                interrupted = lost.is_none();
                 // Re-publish state `seq` marked final so the controller
                 // stops; the recorder already has it and ignores the repeat
                 // (the log stays incomplete).
@@ -623,7 +633,11 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
     // services go away with this process.
     std::thread::sleep(Duration::from_millis(20));
     drop(monitor);
-    Ok(finish(&core, ins, rt, interrupted, overruns))
+    let outcome = finish(&core, ins, rt, interrupted, overruns);
+    match lost {
+        Some(e) => Err(e),
+        None => Ok(outcome),
+    }
 }
 
 /// Lockstep: the slice in which the plant's wait for an answer looks at the
