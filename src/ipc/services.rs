@@ -311,7 +311,10 @@ pub(super) fn open_or_create_blackboard_with<
     let sname = service_name(name)?;
     let mut last_error = String::new();
     // Races (both peers creating at once, the last user closing it while we
-    // open) resolve within a few attempts.
+    // open) resolve within a few attempts. iceoryx2 0.10 reports a service
+    // whose static config another process is still writing (or removing)
+    // as "corrupted": seen in CI when plant, controller and monitors
+    // started together, so that is retried too.
     for _ in 0..200 {
         match node
             .service_builder(&sname)
@@ -325,6 +328,7 @@ pub(super) fn open_or_create_blackboard_with<
             Err(
                 e @ (BlackboardOpenError::IsMarkedForDestruction
                 | BlackboardOpenError::HangsInCreation
+                | BlackboardOpenError::ServiceInCorruptedState
                 | BlackboardOpenError::Interrupt),
             ) => {
                 last_error = format!("{e:?}");
@@ -346,6 +350,7 @@ pub(super) fn open_or_create_blackboard_with<
             Err(
                 e @ (BlackboardCreateError::AlreadyExists
                 | BlackboardCreateError::IsBeingCreatedByAnotherInstance
+                | BlackboardCreateError::ServiceInCorruptedState
                 | BlackboardCreateError::Interrupt),
             ) => {
                 last_error = format!("{e:?}");
@@ -422,18 +427,35 @@ impl EndpointBuilder {
         )?;
 
         let event_service = |name: &str| -> Result<EventFactory<Svc>, IpcError> {
-            node.service_builder(&service_name(name)?)
-                .event()
-                .max_notifiers(MAX_EVENT_PORTS)
-                .max_listeners(MAX_EVENT_PORTS)
-                .max_nodes(MAX_NODES)
-                .event_id_max_value(EVENT_ID_MAX)
-                .disable_deadline()
-                .disable_notifier_created_event()
-                .notifier_dropped_event(EventId::new(EVENT_PEER_LEFT))
-                .notifier_dead_event(EventId::new(EVENT_PEER_DEAD))
-                .open_or_create()
-                .map_err(|e| setup_err(format!("service {name}"), e))
+            let sname = service_name(name)?;
+            // The same creation races as the blackboards (see
+            // `open_or_create_blackboard_with`); a settings mismatch stays
+            // and fails after the attempts.
+            let mut attempt = 0;
+            loop {
+                match node
+                    .service_builder(&sname)
+                    .event()
+                    .max_notifiers(MAX_EVENT_PORTS)
+                    .max_listeners(MAX_EVENT_PORTS)
+                    .max_nodes(MAX_NODES)
+                    .event_id_max_value(EVENT_ID_MAX)
+                    .disable_deadline()
+                    .disable_notifier_created_event()
+                    .notifier_dropped_event(EventId::new(EVENT_PEER_LEFT))
+                    .notifier_dead_event(EventId::new(EVENT_PEER_DEAD))
+                    .open_or_create()
+                {
+                    Ok(f) => return Ok(f),
+                    Err(e) if attempt >= 200 => {
+                        return Err(setup_err(format!("service {name}"), e));
+                    }
+                    Err(_) => {
+                        attempt += 1;
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                }
+            }
         };
         let state_event = event_service(&names.state_event)?;
         let command_event = event_service(&names.command_event)?;
