@@ -251,7 +251,7 @@ mod tests {
         for (axis, angle) in [
             (Vector3::x(), 1e-9),
             (Vector3::new(1.0, 2.0, 2.0) / 3.0, 1.3),
-            (Vector3::y(), 3.14159),
+            (Vector3::y(), std::f64::consts::PI - 2.6e-6),
         ] {
             let r = super::super::spatial::axis_angle(&axis, angle);
             let w = rotation_log(&r);
