@@ -175,7 +175,9 @@ impl StopToken {
     /// True once [`request_stop`](Self::request_stop) was called.
     #[inline]
     pub fn is_stop_requested(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
+        // Acquire: pairs with the SeqCst store, so what the stopper wrote
+        // before (a monitor's death count) is visible after.
+        self.0.load(Ordering::Acquire)
     }
 
     /// This token was stopped or the process received SIGINT/SIGTERM.

@@ -77,7 +77,7 @@ pub(crate) fn wait_for<T>(
         WaitStrategy::Event => match listener {
             Some(listener) => loop {
                 if stop.should_stop() {
-                    return WaitOutcome::Terminated;
+                    return last_poll(&mut poll);
                 }
                 let now = now_ns();
                 if now >= deadline_ns {
@@ -107,7 +107,7 @@ pub(crate) fn wait_for<T>(
             let wake = expected_ns.saturating_sub(margin_ns).min(deadline_ns);
             loop {
                 if stop.should_stop() {
-                    return WaitOutcome::Terminated;
+                    return last_poll(&mut poll);
                 }
                 if now_ns() >= wake || sleep_until_ns_interruptible(wake) == Sleep::Completed {
                     break;
@@ -116,6 +116,14 @@ pub(crate) fn wait_for<T>(
             spin(deadline_ns, stop, poll)
         }
     }
+}
+
+/// On a stop request: a message that arrived meanwhile still wins (a final
+/// state published just before its plant left must not read as "the plant
+/// left without its final state").
+#[inline]
+fn last_poll<T>(poll: &mut impl FnMut() -> Option<T>) -> WaitOutcome<T> {
+    poll().map_or(WaitOutcome::Terminated, WaitOutcome::Received)
 }
 
 #[inline]
