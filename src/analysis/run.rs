@@ -543,12 +543,21 @@ impl<'a> RunAnalyzer<'a> {
         }
     }
 
+    /// A message without strings or sequences, decoded with the configured
+    /// decoder: `view` (allocation-free) or serde through the `cdr` crate.
+    fn decode_fixed<T: serde::de::DeserializeOwned>(
+        &self,
+        data: &[u8],
+        view: fn(&[u8]) -> Result<T, reader::CdrViewError>,
+    ) -> Result<T, String> {
+        match self.opts.decoder {
+            Decoder::Views => view(data).map_err(|e| e.to_string()),
+            Decoder::Serde => ros::decode::<T>(data).map_err(|e| e.to_string()),
+        }
+    }
+
     fn plant_timing(&mut self, m: &MessageRef<'_>) {
-        let r = match self.opts.decoder {
-            Decoder::Views => reader::decode_plant_timing(m.data).map_err(|e| e.to_string()),
-            Decoder::Serde => ros::decode::<PlantTiming>(m.data).map_err(|e| e.to_string()),
-        };
-        let t = match r {
+        let t = match self.decode_fixed(m.data, reader::decode_plant_timing) {
             Ok(t) => t,
             Err(e) => return self.decode_error(Topic::PlantTiming, e),
         };
@@ -580,22 +589,14 @@ impl<'a> RunAnalyzer<'a> {
     }
 
     fn controller_timing(&mut self, m: &MessageRef<'_>) {
-        let r = match self.opts.decoder {
-            Decoder::Views => reader::decode_controller_timing(m.data).map_err(|e| e.to_string()),
-            Decoder::Serde => ros::decode::<ControllerTiming>(m.data).map_err(|e| e.to_string()),
-        };
-        match r {
+        match self.decode_fixed(m.data, reader::decode_controller_timing) {
             Ok(t) => self.timing.controller(&t),
             Err(e) => self.decode_error(Topic::ControllerTiming, e),
         }
     }
 
     fn controller_status(&mut self, m: &MessageRef<'_>) {
-        let r = match self.opts.decoder {
-            Decoder::Views => reader::decode_controller_status(m.data).map_err(|e| e.to_string()),
-            Decoder::Serde => ros::decode::<ControllerStatus>(m.data).map_err(|e| e.to_string()),
-        };
-        let s = match r {
+        let s = match self.decode_fixed(m.data, reader::decode_controller_status) {
             Ok(s) => s,
             Err(e) => return self.decode_error(Topic::ControllerStatus, e),
         };
