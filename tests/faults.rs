@@ -119,6 +119,25 @@ fn child_pid(run: &Child, role: &str) -> u32 {
     }
 }
 
+/// Waits (at most 5 s) for `run` to exit: its status, how long it took
+/// from now, its stdout and stderr.
+fn wait_exit(run: &mut Child) -> (ExitStatus, Duration, String, String) {
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "run did not stop");
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let took = t0.elapsed();
+    let mut out = String::new();
+    run.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let mut err = String::new();
+    run.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    (status, took, out, err)
+}
+
 fn signal(pid: u32, sig: i32) {
     // SAFETY: kill(2) on a pid this test started (directly or via `run`).
     unsafe { libc::kill(pid as i32, sig) };
@@ -384,19 +403,7 @@ fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
     let _ = plant;
     std::thread::sleep(Duration::from_millis(1500));
     signal(run.id(), libc::SIGTERM);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(5), "run did not stop");
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let took = t0.elapsed();
-    let mut out = String::new();
-    run.stdout.take().unwrap().read_to_string(&mut out).unwrap();
-    let mut err = String::new();
-    run.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    let (status, took, out, err) = wait_exit(&mut run);
     eprintln!("SIGTERM: run and its children stopped after {took:?}");
     assert_eq!(code(&status), 0, "{out}\n{err}");
     assert!(
@@ -446,19 +453,7 @@ fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
     std::thread::sleep(Duration::from_millis(1500));
     // Only the controller: it asks the plant to end the run.
     signal(controller, libc::SIGTERM);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = run.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(5), "run did not stop");
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let took = t0.elapsed();
-    let mut out = String::new();
-    run.stdout.take().unwrap().read_to_string(&mut out).unwrap();
-    let mut err = String::new();
-    run.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    let (status, took, out, err) = wait_exit(&mut run);
     eprintln!("SIGTERM to the controller: everything stopped after {took:?}");
     assert_eq!(code(&status), 0, "{out}\n{err}");
     assert!(
