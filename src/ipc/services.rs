@@ -922,7 +922,17 @@ macro_rules! subscriber_common {
                 let slot = self.slot();
                 (slot.generation.count != 0).then_some(slot.msg)
             }
+        }
 
+        subscriber_stats!($name);
+    };
+}
+
+/// The counters every subscriber (`stats: SubscriberStats`, `listener`)
+/// reports.
+macro_rules! subscriber_stats {
+    ($name:ident) => {
+        impl $name {
             /// Messages returned so far.
             pub fn received(&self) -> u64 {
                 self.stats.received.get()
@@ -1025,6 +1035,8 @@ impl core::fmt::Debug for CommandSubscriber {
     }
 }
 
+subscriber_stats!(CommandSubscriber);
+
 impl CommandSubscriber {
     /// The value of entry `i` if it is new (and account for what was
     /// missed in between).
@@ -1115,33 +1127,6 @@ impl CommandSubscriber {
     #[inline]
     pub fn stop_requested(&self) -> bool {
         self.stats.stop.get()
-    }
-
-    /// Messages returned so far.
-    pub fn received(&self) -> u64 {
-        self.stats.received.get()
-    }
-
-    /// Messages the publisher wrote between the last two values this
-    /// subscriber took (0 = it saw every one).
-    pub fn last_skipped(&self) -> u64 {
-        self.stats.last_skipped.get()
-    }
-
-    /// Total messages missed.
-    pub fn skipped(&self) -> u64 {
-        self.stats.skipped.get()
-    }
-
-    /// "Peer left" / "peer died" events seen by this subscriber's listener
-    /// (only drained during `Event` waits).
-    pub fn peer_gone_events(&self) -> u64 {
-        self.stats.peer_gone.get()
-    }
-
-    /// True if this subscriber has an event listener.
-    pub fn has_events(&self) -> bool {
-        self.listener.is_some()
     }
 
     /// The command entry the last new command came from.
