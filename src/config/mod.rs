@@ -15,7 +15,7 @@
 //! controller_core = 1
 //! priority = 80                   # SCHED_FIFO priority (controller: priority − 1)
 //! wait = "hybrid"                 # controller: "event" | "spin" | "hybrid"
-//! hybrid_margin_us = 100.0
+//! hybrid_margin_us = 100.0        # spin this long before the state is due (≤ half a period)
 //!
 //! [plant]                         # sim::PlantOptions, plus an optional payload
 //! integrator = "rk4"              # or "semi_implicit_euler"
@@ -154,7 +154,9 @@ pub struct RealtimeSection {
     /// SCHED_FIFO priority of the plant; the controller runs one below.
     pub priority: i32,
     pub wait: WaitKind,
-    /// Hybrid wait: sleep until this long before the next state is due.
+    /// Hybrid wait: sleep until this long before the next state is due,
+    /// then spin; at most half a period is used (see
+    /// [`crate::process::loops::controller_wait`]).
     pub hybrid_margin_us: f64,
     pub lock_memory: bool,
     pub dma_latency: bool,

@@ -390,12 +390,18 @@ fn rt_settings(exp: &Experiment, core: Option<usize>, priority: i32) -> RtSettin
 }
 
 /// The wait strategy of the controller in this experiment.
+///
+/// `hybrid` spins for `hybrid_margin_us` before the state is due, but for
+/// at most half a period: a SCHED_FIFO thread that spins (nearly) all the
+/// time is throttled by the kernel's RT bandwidth limit (measured: 3.5 %
+/// of the commands missed in 50 ms bursts, at 10 kHz with the default
+/// 100 µs margin). `wait = "spin"` is there for spinning all the time.
 pub fn controller_wait(exp: &Experiment) -> WaitStrategy {
     match exp.realtime.wait {
         WaitKind::Event => WaitStrategy::Event,
         WaitKind::Spin => WaitStrategy::Spin,
         WaitKind::Hybrid => WaitStrategy::Hybrid {
-            margin_ns: (exp.realtime.hybrid_margin_us * 1e3) as u64,
+            margin_ns: ((exp.realtime.hybrid_margin_us * 1e3) as u64).min(exp.period_ns / 2),
         },
     }
 }
@@ -819,4 +825,34 @@ pub fn run_controller(
         histograms,
         telemetry,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Overrides;
+
+    fn panda_at(rate_hz: f64) -> Experiment {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs/panda_opspace_circle.toml");
+        let over = Overrides {
+            rate_hz: Some(rate_hz),
+            ..Overrides::default()
+        };
+        Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn hybrid_spins_at_most_half_a_period() {
+        // The default margin (100 µs) is used at 1 kHz …
+        assert_eq!(
+            controller_wait(&panda_at(1000.0)),
+            WaitStrategy::Hybrid { margin_ns: 100_000 }
+        );
+        // … and cut to half the 100 µs period at 10 kHz.
+        assert_eq!(
+            controller_wait(&panda_at(10_000.0)),
+            WaitStrategy::Hybrid { margin_ns: 50_000 }
+        );
+    }
 }
