@@ -67,6 +67,16 @@ fn experiment_copy(dir: &Path, file: &str, tag: &str, extra: &str) -> (PathBuf, 
     (path, name)
 }
 
+/// `<name>.toml` next to `cfg`: a copy with `from` replaced by `to` (which
+/// must occur).
+fn variant(cfg: &Path, name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(cfg).unwrap();
+    assert!(text.contains(from), "{} has no {from:?}", cfg.display());
+    let path = cfg.with_file_name(format!("{name}.toml"));
+    std::fs::write(&path, text.replace(from, to)).unwrap();
+    path
+}
+
 fn spawn(args: &[&str], dir: &Path) -> Child {
     Command::new(EXE)
         .args(args)
@@ -628,22 +638,8 @@ fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
     let dir = tempdir("hs");
     let (plant_cfg, name) = experiment_copy(&dir, "panda_joint_ct_exact.toml", "hs", "");
     // same name, other rate / other plant model
-    let faster = dir.join("faster.toml");
-    std::fs::write(
-        &faster,
-        std::fs::read_to_string(&plant_cfg)
-            .unwrap()
-            .replace("rate_hz = 1000.0", "rate_hz = 500.0"),
-    )
-    .unwrap();
-    let heavier = dir.join("heavier.toml");
-    std::fs::write(
-        &heavier,
-        std::fs::read_to_string(&plant_cfg)
-            .unwrap()
-            .replace("mass = 2.0", "mass = 3.0"),
-    )
-    .unwrap();
+    let faster = variant(&plant_cfg, "faster", "rate_hz = 1000.0", "rate_hz = 500.0");
+    let heavier = variant(&plant_cfg, "heavier", "mass = 2.0", "mass = 3.0");
     for (other, differs, side) in [
         (&faster, "rate", "500 Hz"),
         (&heavier, "model fingerprint", "7 DOF"),
@@ -691,14 +687,7 @@ fn a_refused_configuration_makes_run_exit_2() {
     let dir = tempdir("hs_run");
     let (cfg, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "hs_run", "");
     // a plant of the same name at another rate is already running
-    let other = dir.join("other.toml");
-    std::fs::write(
-        &other,
-        std::fs::read_to_string(&cfg)
-            .unwrap()
-            .replace("rate_hz = 1000.0", "rate_hz = 250.0"),
-    )
-    .unwrap();
+    let other = variant(&cfg, "other", "rate_hz = 1000.0", "rate_hz = 250.0");
     let mut plant = spawn(&["plant", "--config", other.to_str().unwrap()], &dir);
     std::thread::sleep(Duration::from_millis(300));
     let out = Command::new(EXE)
