@@ -192,6 +192,18 @@ pub enum IpcError {
     },
 }
 
+/// A node created with iceoryx2's silent dead-node cleanup switched off:
+/// the callers clean up (and report, or count deaths) themselves.
+fn node_without_cleanup(name: &NodeName, what: &str) -> Result<Node<Svc>, IpcError> {
+    let mut config = iceoryx2::config::Config::global_config().clone();
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    NodeBuilder::new()
+        .name(name)
+        .config(&config)
+        .create::<Svc>()
+        .map_err(|e| setup_err(what, e))
+}
+
 fn setup_err(what: impl Into<String>, cause: impl core::fmt::Debug) -> IpcError {
     IpcError::Setup {
         what: what.into(),
@@ -392,13 +404,7 @@ impl EndpointBuilder {
         // opening anything. iceoryx2 would do it silently inside
         // `NodeBuilder::create`; it is switched off there so that the
         // explicit call below can report what it removed.
-        let mut config = iceoryx2::config::Config::global_config().clone();
-        config.global.node.cleanup_dead_nodes_on_creation = false;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            .create::<Svc>()
-            .map_err(|e| setup_err("node creation", e))?;
+        let node = node_without_cleanup(&node_name, "node creation")?;
         // Blocking (bounded): when several processes of a run start at once
         // after a crash, one of them cleans a dead node while the others
         // wait for it, instead of skipping it and then finding its writer.
@@ -1256,13 +1262,7 @@ impl PeerMonitor {
                 let setup = || -> Result<_, IpcError> {
                     let node_name = NodeName::new(&format!("{}-monitor", peer.name()))
                         .map_err(|e| setup_err("monitor node name", e))?;
-                    let mut config = iceoryx2::config::Config::global_config().clone();
-                    config.global.node.cleanup_dead_nodes_on_creation = false;
-                    let node = NodeBuilder::new()
-                        .name(&node_name)
-                        .config(&config)
-                        .create::<Svc>()
-                        .map_err(|e| setup_err("monitor node creation", e))?;
+                    let node = node_without_cleanup(&node_name, "monitor node creation")?;
                     let factory = match peer {
                         Peer::Plant => open_or_create_blackboard(
                             &node,
