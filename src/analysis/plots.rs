@@ -73,6 +73,18 @@ pub fn register_font() {
 
 type Res = Result<(), String>;
 
+/// `root` filled white, with the figure's title and caption on top; the
+/// area below the title.
+fn framed<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    caption: &str,
+) -> Result<DrawingArea<DB, Shift>, String> {
+    root.fill(&WHITE).map_err(err)?;
+    root.titled(&format!("{title} — {caption}"), (FONT, 22))
+        .map_err(err)
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -428,10 +440,7 @@ impl Figure for Joints<'_> {
         "Joint positions q and references q_d".into()
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
-        root.fill(&WHITE).map_err(err)?;
-        let root = root
-            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
-            .map_err(err)?;
+        let root = framed(root, &self.title(), self.caption)?;
         let p = &self.run.plot;
         let t = union(p.q.iter().chain(&p.q_d)).0;
         let panels = root.split_evenly(grid(p.q.len()));
@@ -473,10 +482,7 @@ impl Figure for Errors<'_> {
         "Tracking error".into()
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
-        root.fill(&WHITE).map_err(err)?;
-        let root = root
-            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
-            .map_err(err)?;
+        let root = framed(root, &self.title(), self.caption)?;
         let p = &self.run.plot;
         let mut rows: Vec<(String, String, Vec<(String, &Series, RGBColor, Style)>)> = Vec::new();
         let joint_lines: Vec<_> = p
@@ -700,10 +706,7 @@ impl Figure for Effort<'_> {
         "Applied torques τ and effort limits".into()
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
-        root.fill(&WHITE).map_err(err)?;
-        let root = root
-            .titled(&format!("{} — {}", self.title(), self.caption), (FONT, 22))
-            .map_err(err)?;
+        let root = framed(root, &self.title(), self.caption)?;
         let p = &self.run.plot;
         let t = union(&p.tau).0;
         let panels = root.split_evenly(grid(p.tau.len()));
