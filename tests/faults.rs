@@ -288,8 +288,17 @@ fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_contro
 
     let l = read_log(&log);
     assert!(l.clean && l.finalized, "log not finalized");
+    let dead = l.of_kind("controller_dead");
+    assert_eq!(dead.len(), 1, "{:?}", l.events);
+    // The entry the kill caused: the last one at or before the death was
+    // seen (a loaded machine can put the plant in safe mode before the
+    // kill as well, each time resumed).
     let enter = l.of_kind("safe_mode_enter");
-    let first = enter.first().expect("safe_mode_enter event");
+    let first = enter
+        .iter()
+        .rev()
+        .find(|e| e.tick <= dead[0].tick)
+        .expect("safe_mode_enter event");
     assert!(
         first.detail.contains("reason watchdog") || first.detail.contains("reason controller_dead"),
         "{first:?}"
@@ -305,8 +314,6 @@ fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_contro
         .max()
         .unwrap();
     let latency = entry - last_applied;
-    let dead = l.of_kind("controller_dead");
-    assert_eq!(dead.len(), 1, "{:?}", l.events);
     eprintln!(
         "controller kill: safe mode {latency} ticks after the last command ({}), \
          dead-node detection {} ticks after it",
