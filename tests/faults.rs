@@ -42,31 +42,6 @@ fn tempdir(tag: &str) -> PathBuf {
     d
 }
 
-/// Copy `configs/<file>` into `dir` as `<tag>.toml`, named
-/// `f<pid>_<tag>`, with its robot path made absolute and `extra` appended
-/// (e.g. a `[safety]` table). Returns (path, experiment name).
-fn experiment_copy(dir: &Path, file: &str, tag: &str, extra: &str) -> (PathBuf, String) {
-    let text = std::fs::read_to_string(common::repo_path(&format!("configs/{file}"))).unwrap();
-    let name = format!("f{}_{tag}", std::process::id());
-    let robots = common::repo_path("configs/robots");
-    let mut out = String::new();
-    for line in text.lines() {
-        if line.starts_with("name = ") {
-            out.push_str(&format!("name = \"{name}\"\n"));
-        } else if line.starts_with("robot = ") {
-            out.push_str(&line.replace("\"robots/", &format!("\"{}/", robots.display())));
-            out.push('\n');
-        } else {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    out.push_str(extra);
-    let path = dir.join(format!("{tag}.toml"));
-    std::fs::write(&path, out).unwrap();
-    (path, name)
-}
-
 /// `<name>.toml` next to `cfg`: a copy with `from` replaced by `to` (which
 /// must occur).
 fn variant(cfg: &Path, name: &str, from: &str, to: &str) -> PathBuf {
@@ -238,7 +213,7 @@ fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_contro
     let dir = tempdir("ckill");
     // hold: the arm keeps its pose in safe mode, so the new controller
     // takes over close to the reference
-    let (cfg, _) = experiment_copy(
+    let (cfg, _) = common::experiment_copy(
         &dir,
         "panda_opspace_circle.toml",
         "ckill",
@@ -352,7 +327,7 @@ fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_contro
 fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
     let _g = serial();
     let dir = tempdir("pkill");
-    let (cfg, _) = experiment_copy(&dir, "puma560_pd_gravity.toml", "pkill", "");
+    let (cfg, _) = common::experiment_copy(&dir, "puma560_pd_gravity.toml", "pkill", "");
     let log = dir.join("pkill.mcap");
     let run = spawn(
         &[
@@ -412,7 +387,7 @@ fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
 fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
     let _g = serial();
     let dir = tempdir("term");
-    let (cfg, name) = experiment_copy(&dir, "panda_opspace_circle.toml", "term", "");
+    let (cfg, name) = common::experiment_copy(&dir, "panda_opspace_circle.toml", "term", "");
     let log = dir.join("term.mcap");
     let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
     let mut run = spawn(&args, &dir);
@@ -462,7 +437,12 @@ fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
 fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
     let _g = serial();
     let dir = tempdir("termctl");
-    let (cfg, name) = experiment_copy(&dir, "panda_opspace_circle.toml", "termctl", "");
+    let (cfg, name) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "termctl",
+        common::NO_WATCHDOG,
+    );
     let log = dir.join("termctl.mcap");
     let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
     let mut run = spawn(&args, &dir);
@@ -485,6 +465,10 @@ fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
     // not in safe mode.
     let ticks = l.timing.len();
     assert!(ticks > 0 && ticks < 4000, "{ticks} ticks");
+    // Stopping is not a fault: the controller's end is not taken for a
+    // death. (The watchdog is off so that a loaded machine's late commands
+    // do not enter safe mode either.)
+    assert!(l.of_kind("controller_dead").is_empty(), "{out}");
     assert!(l.of_kind("safe_mode_enter").is_empty(), "{out}");
     assert!(
         wait_until(Duration::from_secs(2), || existing_services(&name)
@@ -500,7 +484,12 @@ fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
 fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
     let _g = serial();
     let dir = tempdir("killall");
-    let (cfg, name) = experiment_copy(&dir, "ur5_cartesian_pd.toml", "killall", "");
+    let (cfg, name) = common::experiment_copy(
+        &dir,
+        "ur5_cartesian_pd.toml",
+        "killall",
+        common::NO_WATCHDOG,
+    );
     let log = dir.join("killall.mcap");
     let run = spawn(
         &[
@@ -548,6 +537,7 @@ fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
         existing_services(&name)
     );
     let l = read_log(&dir.join("again.mcap"));
+    // The stale nodes are not taken for a dead controller.
     assert!(l.finalized && l.of_kind("safe_mode_enter").is_empty());
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -556,7 +546,7 @@ fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
 fn nan_commands_are_rejected_and_control_resumes() {
     let _g = serial();
     let dir = tempdir("nan");
-    let (cfg, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "nan", "");
+    let (cfg, _) = common::experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "nan", "");
     let exp = load(&cfg);
     let log = dir.join("nan.mcap");
     let out = Command::new(EXE)
@@ -609,7 +599,7 @@ fn nan_commands_are_rejected_and_control_resumes() {
 fn a_nan_with_resume_never_ends_the_run_in_safe_mode_with_exit_3() {
     let _g = serial();
     let dir = tempdir("nan_never");
-    let (cfg, _) = experiment_copy(
+    let (cfg, _) = common::experiment_copy(
         &dir,
         "planar2r_circle_computed_torque.toml",
         "nan_never",
@@ -643,7 +633,7 @@ fn a_nan_with_resume_never_ends_the_run_in_safe_mode_with_exit_3() {
 fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
     let _g = serial();
     let dir = tempdir("hs");
-    let (plant_cfg, name) = experiment_copy(&dir, "panda_joint_ct_exact.toml", "hs", "");
+    let (plant_cfg, name) = common::experiment_copy(&dir, "panda_joint_ct_exact.toml", "hs", "");
     // same name, other rate / other plant model
     let faster = variant(&plant_cfg, "faster", "rate_hz = 1000.0", "rate_hz = 500.0");
     let heavier = variant(&plant_cfg, "heavier", "mass = 2.0", "mass = 3.0");
@@ -672,7 +662,7 @@ fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
     }
     // A controller model that differs by declaration is fine: the plant
     // model is still what the experiment says.
-    let (mismatch, _) = experiment_copy(&dir, "panda_payload_mismatch.toml", "hs_mm", "");
+    let (mismatch, _) = common::experiment_copy(&dir, "panda_payload_mismatch.toml", "hs_mm", "");
     let out = Command::new(EXE)
         .args([
             "run",
@@ -692,7 +682,8 @@ fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
 fn a_refused_configuration_makes_run_exit_2() {
     let _g = serial();
     let dir = tempdir("hs_run");
-    let (cfg, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "hs_run", "");
+    let (cfg, _) =
+        common::experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "hs_run", "");
     // a plant of the same name at another rate is already running
     let other = variant(&cfg, "other", "rate_hz = 1000.0", "rate_hz = 250.0");
     let mut plant = spawn(&["plant", "--config", other.to_str().unwrap()], &dir);
@@ -722,8 +713,9 @@ fn a_refused_configuration_makes_run_exit_2() {
 fn two_experiments_side_by_side_do_not_cross_talk() {
     let _g = serial();
     let dir = tempdir("side");
-    let (a, _) = experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "side_a", "");
-    let (b, _) = experiment_copy(&dir, "puma560_pd_gravity.toml", "side_b", "");
+    let (a, _) =
+        common::experiment_copy(&dir, "planar2r_circle_computed_torque.toml", "side_a", "");
+    let (b, _) = common::experiment_copy(&dir, "puma560_pd_gravity.toml", "side_b", "");
     let start = |cfg: &Path, tag: &str| {
         Command::new(EXE)
             .args(["run", cfg.to_str().unwrap(), "--duration", "1"])
@@ -878,7 +870,7 @@ impl Drop for Bursts {
 /// honestly and returns (missed, safe-mode entries, overruns).
 fn loaded_run(tag: &str, load: impl FnOnce() -> Box<dyn std::any::Any>) -> (u64, u64, u64) {
     let dir = tempdir(tag);
-    let (cfg, _) = experiment_copy(&dir, "panda_opspace_circle.toml", tag, "");
+    let (cfg, _) = common::experiment_copy(&dir, "panda_opspace_circle.toml", tag, "");
     let log = dir.join(format!("{tag}.mcap"));
     let out = {
         let _load = load();

@@ -271,7 +271,8 @@ fn two_process_lockstep_log_equals_the_in_process_run_tick_for_tick() {
 fn realtime_log_has_no_gaps_and_records_the_rt_settings() {
     let dir = tempdir();
     let log = dir.join("rt.mcap");
-    let cfg = common::repo_path("configs/ur5_cartesian_pd.toml");
+    let (cfg, _) =
+        common::experiment_copy(&dir, "ur5_cartesian_pd.toml", "rt", common::NO_WATCHDOG);
     let (code, out, err) = torqueloop(&[
         "run",
         cfg.to_str().unwrap(),
@@ -331,7 +332,12 @@ fn a_killed_recorder_leaves_a_file_readable_up_to_its_last_closed_chunk() {
     use std::process::{Command, Stdio};
     let dir = tempdir();
     let log = dir.join("killed.mcap");
-    let cfg = common::repo_path("configs/panda_opspace_circle.toml");
+    let (cfg, _) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "killed",
+        common::NO_WATCHDOG,
+    );
     let exe = env!("CARGO_BIN_EXE_torqueloop");
     let common_args = [
         "--config",

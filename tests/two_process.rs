@@ -32,7 +32,9 @@ fn ticks(stdout: &str) -> u64 {
 
 #[test]
 fn realtime_run_of_two_processes() {
-    let exp = common::repo_path("configs/puma560_pd_gravity.toml");
+    let dir = common::scratch_dir("2p-rt");
+    let (exp, _) =
+        common::experiment_copy(&dir, "puma560_pd_gravity.toml", "rt", common::NO_WATCHDOG);
     let (code, out, err) = torqueloop(&[
         "run",
         exp.to_str().unwrap(),
@@ -48,6 +50,7 @@ fn realtime_run_of_two_processes() {
         "{out}"
     );
     assert!(out.contains("wakeup_lateness"), "{out}");
+    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -77,7 +80,9 @@ fn bad_experiment_exits_2_and_names_the_file() {
 fn realtime_run_at_10_khz() {
     // Timing is not asserted (noisy machines); the run must complete every
     // tick and report its misses rather than fail.
-    let exp = common::repo_path("configs/ur5_cartesian_pd.toml");
+    let dir = common::scratch_dir("2p-10k");
+    let (exp, _) =
+        common::experiment_copy(&dir, "ur5_cartesian_pd.toml", "rt10k", common::NO_WATCHDOG);
     let (code, out, err) = torqueloop(&[
         "run",
         exp.to_str().unwrap(),
@@ -91,4 +96,5 @@ fn realtime_run_at_10_khz() {
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 2000, "{out}");
     assert!(out.contains("missed commands"), "{out}");
+    std::fs::remove_dir_all(dir).ok();
 }

@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use torqueloop::model::Model;
 
@@ -48,4 +48,43 @@ pub fn normwise_error(got: &[f64], want: &[f64]) -> (usize, f64, f64) {
         }
     }
     (worst, err, scale)
+}
+
+/// Copy `configs/<file>` into `dir` as `<tag>.toml`, named
+/// `f<pid>_<tag>`, with its robot path made absolute and `extra` appended
+/// (e.g. a `[safety]` table). Returns (path, experiment name).
+pub fn experiment_copy(dir: &Path, file: &str, tag: &str, extra: &str) -> (PathBuf, String) {
+    let text = std::fs::read_to_string(repo_path(&format!("configs/{file}"))).unwrap();
+    let name = format!("f{}_{tag}", std::process::id());
+    let robots = repo_path("configs/robots");
+    let mut out = String::new();
+    for line in text.lines() {
+        if line.starts_with("name = ") {
+            out.push_str(&format!("name = \"{name}\"\n"));
+        } else if line.starts_with("robot = ") {
+            out.push_str(&line.replace("\"robots/", &format!("\"{}/", robots.display())));
+            out.push('\n');
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out.push_str(extra);
+    let path = dir.join(format!("{tag}.toml"));
+    std::fs::write(&path, out).unwrap();
+    (path, name)
+}
+
+/// A `[safety]` table for tests of something other than the watchdog: a
+/// realtime run on a loaded machine may miss a few commands near its end,
+/// which with the default `watchdog_ticks = 3` ends it in safe mode (exit
+/// 3). Misses are still counted and logged; only safe mode is kept out.
+pub const NO_WATCHDOG: &str = "\n[safety]\nwatchdog_ticks = 4000000000\n";
+
+/// A fresh scratch directory `torqueloop-<tag>-<pid>` under the temp dir.
+pub fn scratch_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("torqueloop-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
 }
