@@ -29,12 +29,7 @@ fn experiment(name: &str, duration: f64) -> Experiment {
 
 fn dir() -> &'static Path {
     static D: OnceLock<PathBuf> = OnceLock::new();
-    D.get_or_init(|| {
-        let d =
-            std::env::temp_dir().join(format!("torqueloop-analyze-test-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    })
+    D.get_or_init(|| common::shared_scratch_dir("analyze-test"))
 }
 
 /// A lockstep log (written once per test binary), its experiment and the

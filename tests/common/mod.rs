@@ -88,3 +88,26 @@ pub fn scratch_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// `torqueloop-<tag>-<pid>` under the temp dir, kept for the life of the
+/// test binary (tests share what is in it). Nothing removes it when the
+/// binary exits, so the directories of earlier binaries whose process is
+/// gone are removed here.
+pub fn shared_scratch_dir(tag: &str) -> PathBuf {
+    let tmp = std::env::temp_dir();
+    let prefix = format!("torqueloop-{tag}-");
+    if let Ok(entries) = std::fs::read_dir(&tmp) {
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let pid = name.to_str().and_then(|n| n.strip_prefix(&prefix));
+            if let Some(pid) = pid.and_then(|p| p.parse::<u32>().ok())
+                && !Path::new(&format!("/proc/{pid}")).exists()
+            {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    let d = tmp.join(format!("{prefix}{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
