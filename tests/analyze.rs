@@ -486,8 +486,45 @@ fn a_time_window_restricts_every_figure() {
     assert_eq!(a.plant_ticks, 201);
     assert_eq!(a.joint.as_ref().unwrap().samples, 201);
     assert!((a.duration_s - 0.2).abs() < 1e-12);
+    // The final state lies after the window and is still seen.
+    assert!(a.complete && !a.stopped_at_window_end, "{:?}", a.notes);
     let bad = torqueloop(&["analyze", path(&g.path), "--from", "2", "--to", "1"]);
     assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn a_window_far_before_the_end_stops_reading_and_says_so() {
+    // 10 kHz for 2 s: reading may stop a pairing window (1.64 s) after
+    // the end of the window, before the final state.
+    let o = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        duration: Some(2.0),
+        rate_hz: Some(10_000.0),
+        ..Overrides::default()
+    };
+    let exp = Experiment::load(
+        &common::repo_path("configs/planar2r_quintic_computed_torque.toml"),
+        &o,
+    )
+    .unwrap();
+    let log = dir().join("long_10khz.mcap");
+    record_lockstep_in_process(&exp, &log, 0.0).unwrap();
+    let opts = AnalyzeOptions {
+        to_s: Some(0.1),
+        ..AnalyzeOptions::default()
+    };
+    let a = analysis::analyze_file(&log, &opts, &mut |_, _| {}).unwrap();
+    assert_eq!(a.plant_ticks, 1000); // ticks 1..=1000 (tick 0 has no timing)
+    assert!(a.stopped_at_window_end && !a.complete, "{:?}", a.notes);
+    let all = analysis::analyze_file(&log, &AnalyzeOptions::default(), &mut |_, _| {}).unwrap();
+    assert!(all.complete && !all.stopped_at_window_end);
+    let out = torqueloop(&["analyze", path(&log), "--to", "0.1"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("read up to the end of the time window")
+            && text.contains("reading stopped after the end of the time window"),
+        "{text}"
+    );
 }
 
 /// The golden log rewritten with small chunks (same records), so a cut can

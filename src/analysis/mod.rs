@@ -267,6 +267,9 @@ pub struct RunAnalysis {
     pub finalized: bool,
     /// The plant's final state is in the log (`end` event).
     pub complete: bool,
+    /// Reading stopped after the `--to` window (so whether the final state
+    /// is in the log is not known).
+    pub stopped_at_window_end: bool,
     /// Why reading stopped early, if it did.
     pub truncated: Option<String>,
     pub notes: Vec<String>,

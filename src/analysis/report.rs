@@ -187,6 +187,8 @@ fn log_state(run: &RunAnalysis) -> String {
     });
     s.push_str(if run.complete {
         ", complete (final state logged)"
+    } else if run.stopped_at_window_end {
+        ", read up to the end of the time window"
     } else {
         ", final state missing"
     });
@@ -450,6 +452,7 @@ pub fn json(run: &RunAnalysis) -> Value {
         "messages": run.messages,
         "finalized": run.finalized,
         "complete": run.complete,
+        "stopped_at_window_end": run.stopped_at_window_end,
         "truncated": run.truncated,
         "notes": run.notes,
     })
