@@ -103,16 +103,16 @@ impl AnalyzeOptions {
             ("--to", self.to_s),
             ("--skip-transient", Some(self.skip_transient_s)),
         ] {
-            if let Some(v) = v {
-                if !v.is_finite() || v < 0.0 {
-                    return bad(format!("{name} must be a finite time ≥ 0 s, got {v}"));
-                }
+            if let Some(v) = v
+                && (!v.is_finite() || v < 0.0)
+            {
+                return bad(format!("{name} must be a finite time ≥ 0 s, got {v}"));
             }
         }
-        if let (Some(a), Some(b)) = (self.from_s, self.to_s) {
-            if a > b {
-                return bad(format!("--from {a} is after --to {b}"));
-            }
+        if let (Some(a), Some(b)) = (self.from_s, self.to_s)
+            && a > b
+        {
+            return bad(format!("--from {a} is after --to {b}"));
         }
         Ok(())
     }

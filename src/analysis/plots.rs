@@ -887,7 +887,7 @@ mod tests {
         assert_eq!(tick_label(0.25, 1.0), "0.25");
         assert_eq!(tick_label(-3.4e-21, 1e-5), "0");
         assert_eq!(tick_label(2e-5, 1e-4), "2.0e-5");
-        assert_eq!(padded(1.0, 1.0).0 < 1.0, true);
+        assert!(padded(1.0, 1.0).0 < 1.0);
     }
 
     #[test]

@@ -580,10 +580,10 @@ impl<'a> RunAnalyzer<'a> {
     fn mark_applied(&mut self, t: &PlantTiming) {
         if t.answered_seq >= 0 && !t.missed {
             let n = self.ring.as_ref().map_or(self.js.position.len(), |r| r.n);
-            if let Some(i) = self.slot(t.answered_seq as u64, n) {
-                if let Some(ring) = self.ring.as_mut() {
-                    ring.have[i] |= HAVE_APPLIED;
-                }
+            if let Some(i) = self.slot(t.answered_seq as u64, n)
+                && let Some(ring) = self.ring.as_mut()
+            {
+                ring.have[i] |= HAVE_APPLIED;
             }
         }
     }
@@ -611,11 +611,11 @@ impl<'a> RunAnalyzer<'a> {
             None => s.answers_seq,
         };
         let n = self.ring.as_ref().map_or(self.js.position.len(), |r| r.n);
-        if let Some(i) = self.slot(tick, n) {
-            if let Some(ring) = self.ring.as_mut() {
-                ring.have[i] |= HAVE_STATUS;
-                ring.orient[i] = s.tracks_orientation;
-            }
+        if let Some(i) = self.slot(tick, n)
+            && let Some(ring) = self.ring.as_mut()
+        {
+            ring.have[i] |= HAVE_STATUS;
+            ring.orient[i] = s.tracks_orientation;
         }
     }
 
@@ -826,10 +826,10 @@ impl<'a> RunAnalyzer<'a> {
                 self.safe_mode_enter_events, self.safe_transitions
             ));
         }
-        if let Some(rd) = self.meta.recorder_dropped {
-            if rd > 0 {
-                notes.push(format!("the recorder counted {rd} records missing"));
-            }
+        if let Some(rd) = self.meta.recorder_dropped
+            && rd > 0
+        {
+            notes.push(format!("the recorder counted {rd} records missing"));
         }
         if !self.present[Topic::PlantTiming.index()] {
             notes.push(
@@ -953,10 +953,11 @@ impl LogVisitor for RunAnalyzer<'_> {
                 let next_tick = self
                     .period_ns
                     .is_some_and(|p| m.log_time <= self.to_ns.saturating_add(p));
-                if topic == Topic::PlantTiming && next_tick {
-                    if let Ok(t) = reader::decode_plant_timing(m.data) {
-                        self.mark_applied(&t);
-                    }
+                if topic == Topic::PlantTiming
+                    && next_tick
+                    && let Ok(t) = reader::decode_plant_timing(m.data)
+                {
+                    self.mark_applied(&t);
                 }
                 // Whether the final state is logged is a fact of the file,
                 // not of the window.

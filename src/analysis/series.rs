@@ -185,7 +185,8 @@ impl PathSeries {
         if self.points.len() >= self.cap {
             self.stride = self.stride.saturating_mul(2);
             let s = self.stride;
-            self.points.retain(|(t, _, _)| (t - origin) % s == 0);
+            self.points
+                .retain(|(t, _, _)| (t - origin).is_multiple_of(s));
         }
     }
 

@@ -119,10 +119,11 @@ impl TimingCollector {
         if t.round_trip_ns >= 0 {
             self.round_trip.record(t.round_trip_ns as u64);
         }
-        if let Some((seq, woken)) = self.last_woken {
-            if seq.checked_add(1) == Some(t.seq) && t.woken_ns >= woken {
-                self.period.record(t.woken_ns - woken);
-            }
+        if let Some((seq, woken)) = self.last_woken
+            && seq.checked_add(1) == Some(t.seq)
+            && t.woken_ns >= woken
+        {
+            self.period.record(t.woken_ns - woken);
         }
         self.last_woken = Some((t.seq, t.woken_ns));
     }
@@ -131,10 +132,11 @@ impl TimingCollector {
     pub fn controller(&mut self, t: &ros::ControllerTiming) {
         self.receive.record(non_negative(t.receive_latency_ns));
         self.controller_compute.record(non_negative(t.compute_ns));
-        if let Some((seq, rx)) = self.last_received {
-            if seq.checked_add(1) == Some(t.seq) && t.received_ns >= rx {
-                self.controller_period.record(t.received_ns - rx);
-            }
+        if let Some((seq, rx)) = self.last_received
+            && seq.checked_add(1) == Some(t.seq)
+            && t.received_ns >= rx
+        {
+            self.controller_period.record(t.received_ns - rx);
         }
         self.last_received = Some((t.seq, t.received_ns));
     }

@@ -522,7 +522,7 @@ impl Experiment {
             ));
         }
         let rate_hz = overrides.rate_hz.unwrap_or(x.rate_hz);
-        if !(rate_hz.is_finite() && rate_hz >= 1.0 && rate_hz <= MAX_RATE_HZ) {
+        if !(rate_hz.is_finite() && (1.0..=MAX_RATE_HZ).contains(&rate_hz)) {
             let keys = ["experiment", "rate_hz"];
             let message = format!(
                 "{} Hz is outside the supported range 1 … {MAX_RATE_HZ} Hz",

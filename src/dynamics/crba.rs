@@ -54,6 +54,8 @@ pub fn factorize_mass_matrix(data: &mut Data) -> bool {
     let n = h.nrows();
     for k in (0..n).rev() {
         let hkk = h[(k, k)];
+        // Written so that a NaN pivot fails too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(hkk > 0.0) {
             return false;
         }

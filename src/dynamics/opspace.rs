@@ -101,6 +101,8 @@ fn invert_spd<const K: usize>(a: &SMatrix<f64, K, K>, damping: f64) -> Option<SM
         lo = lo.min(p);
         hi = hi.max(p);
     }
+    // Written so that NaN pivots fail too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(lo > PIVOT_RATIO_MIN * hi) {
         return None;
     }

@@ -399,5 +399,7 @@ fn commands_are_read_from_whichever_entry_the_controller_holds() {
         assert_eq!(commands.active_entry(), 0);
     }
     assert_eq!(commands.received(), 3);
-    assert!(COMMAND_SLOTS >= 2);
 }
+
+// The test above needs a second blackboard entry to re-attach to.
+const _: () = assert!(COMMAND_SLOTS >= 2);

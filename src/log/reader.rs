@@ -212,10 +212,10 @@ pub fn fuzz_one(bytes: &[u8]) -> u64 {
             let _ = decode_controller_timing(m.data);
             let _ = decode_controller_status(m.data);
             let _ = decode_event(m.data);
-            if let Ok(h) = decode_histogram(m.data) {
-                if hdr_v2_is_safe(&h.hdr_v2) {
-                    let _ = crate::rt::hist::decode_v2(&h.hdr_v2);
-                }
+            if let Ok(h) = decode_histogram(m.data)
+                && hdr_v2_is_safe(&h.hdr_v2)
+            {
+                let _ = crate::rt::hist::decode_v2(&h.hdr_v2);
             }
         }
     }

@@ -451,7 +451,7 @@ mod tests {
         // position[]: count at 32 (aligned to 4), doubles aligned to 8
         // relative to the end of the encapsulation header.
         assert_eq!(&b[32..36], &[1, 0, 0, 0]);
-        let off = 4 + ((36 - 4) + 7) / 8 * 8;
+        let off = 4 + (36 - 4usize).div_ceil(8) * 8;
         assert_eq!(f64::from_le_bytes(b[off..off + 8].try_into().unwrap()), 0.5);
         let back: JointState = decode(&b).unwrap();
         assert_eq!(back, m);

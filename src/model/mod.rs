@@ -354,15 +354,15 @@ impl ModelBuilder {
                     "duplicate joint name",
                 ));
             }
-            if let Some(p) = j.parent {
-                if p >= k {
-                    return Err(ModelError::invalid(
-                        &src,
-                        &j.name,
-                        "parent",
-                        "parent joint must come before its child (missing parent or cycle)",
-                    ));
-                }
+            if let Some(p) = j.parent
+                && p >= k
+            {
+                return Err(ModelError::invalid(
+                    &src,
+                    &j.name,
+                    "parent",
+                    "parent joint must come before its child (missing parent or cycle)",
+                ));
             }
             let n = j.axis.norm();
             if !n.is_finite() || n < 1e-9 {
@@ -439,15 +439,15 @@ impl ModelBuilder {
                     "duplicate frame name",
                 ));
             }
-            if let Some(p) = f.parent {
-                if p >= self.joints.len() {
-                    return Err(ModelError::invalid(
-                        &src,
-                        &f.name,
-                        "parent",
-                        "frame refers to a missing joint",
-                    ));
-                }
+            if let Some(p) = f.parent
+                && p >= self.joints.len()
+            {
+                return Err(ModelError::invalid(
+                    &src,
+                    &f.name,
+                    "parent",
+                    "frame refers to a missing joint",
+                ));
             }
             check_pose(&src, &f.name, "origin", &f.placement)?;
         }

@@ -616,20 +616,19 @@ fn file_name(p: &Path) -> String {
 /// The robot file and, for a robot TOML that names a URDF, that URDF.
 fn robot_files(robot: &Path) -> Vec<PathBuf> {
     let mut out = vec![robot.to_path_buf()];
-    if robot.extension().and_then(|e| e.to_str()) == Some("toml") {
-        if let Ok(text) = std::fs::read_to_string(robot) {
-            if let Ok(v) = text.parse::<toml::Table>() {
-                // `urdf = "…"` lives in the `[robot]` table.
-                let urdf = v
-                    .get("robot")
-                    .and_then(|r| r.get("urdf"))
-                    .or_else(|| v.get("urdf"))
-                    .and_then(|u| u.as_str());
-                if let Some(u) = urdf {
-                    let p = robot.parent().unwrap_or(Path::new(".")).join(u);
-                    out.push(p);
-                }
-            }
+    if robot.extension().and_then(|e| e.to_str()) == Some("toml")
+        && let Ok(text) = std::fs::read_to_string(robot)
+        && let Ok(v) = text.parse::<toml::Table>()
+    {
+        // `urdf = "…"` lives in the `[robot]` table.
+        let urdf = v
+            .get("robot")
+            .and_then(|r| r.get("urdf"))
+            .or_else(|| v.get("urdf"))
+            .and_then(|u| u.as_str());
+        if let Some(u) = urdf {
+            let p = robot.parent().unwrap_or(Path::new(".")).join(u);
+            out.push(p);
         }
     }
     out
