@@ -494,11 +494,11 @@ fn a_time_window_restricts_every_figure() {
 
 #[test]
 fn a_window_far_before_the_end_stops_reading_and_says_so() {
-    // 10 kHz for 2 s: reading may stop a pairing window (1.64 s) after
+    // 10 kHz for 2.5 s: reading may stop a pairing window (1.64 s) after
     // the end of the window, before the final state.
     let o = Overrides {
         clock: Some(ClockMode::Lockstep),
-        duration: Some(2.0),
+        duration: Some(2.5),
         rate_hz: Some(10_000.0),
         ..Overrides::default()
     };

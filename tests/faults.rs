@@ -387,7 +387,12 @@ fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
 fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
     let _g = serial();
     let dir = tempdir("term");
-    let (cfg, name) = common::experiment_copy(&dir, "panda_opspace_circle.toml", "term", "");
+    let (cfg, name) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "term",
+        common::NO_WATCHDOG,
+    );
     let log = dir.join("term.mcap");
     let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
     let mut run = spawn(&args, &dir);
@@ -470,6 +475,14 @@ fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
     // do not enter safe mode either.)
     assert!(l.of_kind("controller_dead").is_empty(), "{out}");
     assert!(l.of_kind("safe_mode_enter").is_empty(), "{out}");
+    // ...and the plant ended promptly after the controller's last answer,
+    // not after the ticks a death detection takes.
+    let unanswered_at_end = l.timing.iter().rev().take_while(|t| t.missed).count();
+    eprintln!("SIGTERM to the controller: {unanswered_at_end} missed ticks at the end");
+    assert!(
+        unanswered_at_end < 20,
+        "{unanswered_at_end} missed ticks at the end"
+    );
     assert!(
         wait_until(Duration::from_secs(2), || existing_services(&name)
             .unwrap()

@@ -299,6 +299,8 @@ fn realtime_log_has_no_gaps_and_records_the_rt_settings() {
         (0..c.len() as u64).collect::<Vec<_>>(),
         "controller records without gaps"
     );
+    // The watchdog is off; the controller still answers most states.
+    assert!(c.len() > 1000, "{} controller records", c.len());
     // Missed commands are counted in the log, not hidden.
     let missed = m[ros::TOPIC_PLANT_TIMING]
         .iter()
@@ -374,6 +376,7 @@ fn a_killed_recorder_leaves_a_file_readable_up_to_its_last_closed_chunk() {
     );
     assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
     assert!(ptext.contains("2500 ticks"), "{ptext}");
+    assert!(common::missed_commands(&ptext) < 1250, "{ptext}");
     // The partial file: no summary, but every closed chunk reads back, in
     // order, without gaps.
     let bytes = std::fs::read(&log).unwrap();

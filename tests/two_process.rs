@@ -42,9 +42,14 @@ fn realtime_run_of_two_processes() {
         "realtime",
         "--duration",
         "0.3",
+        "--out",
+        dir.join("rt.mcap").to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 300, "{out}");
+    // The watchdog is off; the controller still answers (a loaded machine
+    // makes it miss a few).
+    assert!(common::missed_commands(&out) < 150, "{out}");
     assert!(
         out.contains("run: recorder exit code 0, plant exit code 0, controller exit code 0"),
         "{out}"
@@ -92,9 +97,11 @@ fn realtime_run_at_10_khz() {
         "10000",
         "--duration",
         "0.2",
+        "--out",
+        dir.join("rt10k.mcap").to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 2000, "{out}");
-    assert!(out.contains("missed commands"), "{out}");
+    assert!(common::missed_commands(&out) < 1000, "{out}");
     std::fs::remove_dir_all(dir).ok();
 }

@@ -715,7 +715,7 @@ impl<'a> RunAnalyzer<'a> {
         for d in &self.incomplete_events {
             notes.push(format!("recorder: {d}"));
         }
-        if report.stopped_early || self.done {
+        if report.stopped_early {
             notes.push("reading stopped after the end of the time window".into());
         }
         let windowed = self.opts.windowed();
@@ -854,7 +854,7 @@ impl<'a> RunAnalyzer<'a> {
             bytes: report.bytes,
             finalized: report.finalized,
             complete: self.end_event,
-            stopped_at_window_end: self.done && !self.end_event,
+            stopped_at_window_end: report.stopped_early && !self.end_event,
             truncated: report.note,
             notes,
             missed_commands: self.missed.count,
@@ -947,6 +947,12 @@ impl LogVisitor for RunAnalyzer<'_> {
             return;
         };
         if m.log_time < self.from_ns || m.log_time > self.to_ns {
+            // Whether the final state is logged is a fact of the file, not
+            // of the window.
+            if topic == Topic::Events && reader::decode_event(m.data).is_ok_and(|e| e.kind == "end")
+            {
+                self.end_event = true;
+            }
             if m.log_time > self.to_ns {
                 // The tick after the window says whether the command answering
                 // its last state was applied.
@@ -958,13 +964,6 @@ impl LogVisitor for RunAnalyzer<'_> {
                     && let Ok(t) = reader::decode_plant_timing(m.data)
                 {
                     self.mark_applied(&t);
-                }
-                // Whether the final state is logged is a fact of the file,
-                // not of the window.
-                if topic == Topic::Events
-                    && reader::decode_event(m.data).is_ok_and(|e| e.kind == "end")
-                {
-                    self.end_event = true;
                 }
                 let i = topic.index();
                 self.last_log_time[i] = self.last_log_time[i].max(m.log_time);

@@ -138,7 +138,8 @@ pub struct ReadReport {
     /// The data section ended with its Data End record (the recorder
     /// finished the file; a summary follows it).
     pub finalized: bool,
-    /// The visitor asked to stop before the end.
+    /// The visitor was done while records were left: read but not handed
+    /// over, or not read at all.
     pub stopped_early: bool,
     /// Why reading ended before the Data End record, if it did:
     /// "truncated after N messages: …".
@@ -540,6 +541,7 @@ fn read_threaded<R: Read + Send, V: LogVisitor>(
     let (free_tx, free_rx) = mpsc::channel::<Vec<u8>>();
     let stop = Arc::new(AtomicBool::new(false));
     let mut dispatcher = Dispatcher::new(visitor);
+    let mut sent_after_stop = false;
     let result = std::thread::scope(|s| {
         let stop2 = Arc::clone(&stop);
         let producer = s.spawn(move || {
@@ -561,6 +563,9 @@ fn read_threaded<R: Read + Send, V: LogVisitor>(
             let _ = free_tx.send(batch.data);
             if dispatcher.visitor.done() {
                 stop.store(true, Ordering::Relaxed);
+                // The producer stops at its next record and sends what it
+                // has; that was read but not delivered.
+                sent_after_stop = rx.iter().next().is_some();
                 break;
             }
         }
@@ -576,9 +581,13 @@ fn read_threaded<R: Read + Send, V: LogVisitor>(
             });
         }
     };
-    if stop.load(Ordering::Relaxed) && report.note.is_none() && !report.finalized {
-        report.stopped_early = true;
-    }
+    // Stopped early: the visitor was done while records were left, either
+    // read and not delivered or not read at all (the producer stopped before
+    // the end of the data without a truncation note).
+    report.stopped_early = dispatcher.visitor.done()
+        && (dispatcher.undelivered
+            || sent_after_stop
+            || (report.note.is_none() && !report.finalized));
     Ok(report)
 }
 
@@ -589,6 +598,9 @@ struct Dispatcher<'v, V: LogVisitor> {
     visitor: &'v mut V,
     schemas: HashMap<u16, (String, String)>,
     channels: HashMap<u16, ChannelInfo>,
+    /// A record of a batch was not handed over because the visitor was
+    /// done.
+    undelivered: bool,
 }
 
 impl<'v, V: LogVisitor> Dispatcher<'v, V> {
@@ -597,12 +609,17 @@ impl<'v, V: LogVisitor> Dispatcher<'v, V> {
             visitor,
             schemas: HashMap::new(),
             channels: HashMap::new(),
+            undelivered: false,
         }
     }
 
     /// The records of a batch written by [`Batcher`].
     fn batch(&mut self, mut b: &[u8]) {
         while b.len() >= OPCODE_LEN_SIZE {
+            if self.visitor.done() {
+                self.undelivered = true;
+                return;
+            }
             let opcode = b[0];
             let mut len = [0u8; 8];
             len.copy_from_slice(&b[1..OPCODE_LEN_SIZE]);

@@ -96,18 +96,36 @@ pub fn scratch_dir(tag: &str) -> PathBuf {
 pub fn shared_scratch_dir(tag: &str) -> PathBuf {
     let tmp = std::env::temp_dir();
     let prefix = format!("torqueloop-{tag}-");
-    if let Ok(entries) = std::fs::read_dir(&tmp) {
-        for e in entries.flatten() {
-            let name = e.file_name();
-            let pid = name.to_str().and_then(|n| n.strip_prefix(&prefix));
-            if let Some(pid) = pid.and_then(|p| p.parse::<u32>().ok())
-                && !Path::new(&format!("/proc/{pid}")).exists()
-            {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
+    // Without /proc every process would look gone.
+    let entries = Path::new("/proc/self")
+        .exists()
+        .then(|| std::fs::read_dir(&tmp).ok())
+        .flatten();
+    for e in entries.into_iter().flatten().flatten() {
+        let name = e.file_name();
+        let pid = name.to_str().and_then(|n| n.strip_prefix(&prefix));
+        if let Some(pid) = pid.and_then(|p| p.parse::<u32>().ok())
+            && !Path::new(&format!("/proc/{pid}")).exists()
+        {
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
+    // An earlier process with this pid left its files: not ours.
     let d = tmp.join(format!("{prefix}{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// The plant's "N missed commands" figure.
+pub fn missed_commands(stdout: &str) -> u64 {
+    stdout
+        .lines()
+        .filter(|l| l.starts_with("plant: "))
+        .find_map(|l| {
+            l.split(", ")
+                .find_map(|p| p.strip_suffix(" missed commands"))
+                .and_then(|n| n.parse().ok())
+        })
+        .expect("missed commands in the plant summary")
 }
