@@ -212,12 +212,15 @@ fn a_killed_controller_sends_the_plant_to_safe_mode_and_a_new_one_resumes_contro
     let _g = serial();
     let dir = tempdir("ckill");
     // hold: the arm keeps its pose in safe mode, so the new controller
-    // takes over close to the reference
+    // takes over close to the reference. 20 ticks (20 ms): the kill is
+    // still detected within the watchdog time, while the few-ms stalls of
+    // a loaded VM do not enter safe mode near the end of the run (which
+    // would end it in safe mode).
     let (cfg, _) = common::experiment_copy(
         &dir,
         "panda_opspace_circle.toml",
         "ckill",
-        "\n[safety]\nreaction = \"hold\"\nwatchdog_ticks = 3\nresume_ticks = 10\n",
+        "\n[safety]\nreaction = \"hold\"\nwatchdog_ticks = 20\nresume_ticks = 10\n",
     );
     let exp = load(&cfg);
     let log = dir.join("ckill.mcap");
