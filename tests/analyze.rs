@@ -17,16 +17,6 @@ use torqueloop::log::ros::{self, ControllerStatus, JointState, PlantTiming, Pose
 use torqueloop::process::core::Summary;
 use torqueloop::process::recorder::record_lockstep_in_process;
 
-fn experiment(name: &str, duration: f64) -> Experiment {
-    let o = Overrides {
-        clock: Some(ClockMode::Lockstep),
-        duration: Some(duration),
-        ..Overrides::default()
-    };
-    Experiment::load(&common::repo_path(&format!("configs/{name}.toml")), &o)
-        .unwrap_or_else(|e| panic!("{e}"))
-}
-
 fn dir() -> &'static Path {
     static D: OnceLock<PathBuf> = OnceLock::new();
     D.get_or_init(|| common::shared_scratch_dir("analyze-test"))
@@ -47,7 +37,7 @@ fn golden(name: &'static str, duration: f64, skip: f64) -> &'static Golden {
     let logs = LOGS.get_or_init(Default::default);
     let mut m = logs.lock().unwrap_or_else(|e| e.into_inner());
     m.entry(name).or_insert_with(|| {
-        let exp = experiment(name, duration);
+        let exp = common::lockstep_experiment(name, duration);
         let path = dir().join(format!("{name}.mcap"));
         let (summary, stats) = record_lockstep_in_process(&exp, &path, skip).unwrap();
         assert!(stats.complete && stats.dropped() == 0);

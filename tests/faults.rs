@@ -386,34 +386,74 @@ fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
-    let _g = serial();
-    let dir = tempdir("term");
-    let (cfg, name) = common::experiment_copy(
-        &dir,
-        "panda_opspace_circle.toml",
-        "term",
-        common::NO_WATCHDOG,
+/// Waits (up to 2 s) until no iceoryx2 service of experiment `name` is
+/// left.
+fn assert_nothing_left(name: &str) {
+    assert!(
+        wait_until(Duration::from_secs(2), || existing_services(name)
+            .unwrap()
+            .is_empty()),
+        "left behind: {:?}",
+        existing_services(name)
     );
-    let log = dir.join("term.mcap");
+}
+
+/// A run stopped by SIGTERM, checked to have stopped cleanly.
+struct Stopped {
+    dir: PathBuf,
+    cfg: PathBuf,
+    name: String,
+    out: String,
+    l: Log,
+}
+
+/// Starts the Panda opspace experiment (without watchdog) with `run`,
+/// sends SIGTERM after 1.5 s to `run` itself or to its child `role`, and
+/// checks that everything exits 0 within a second with a finalized log.
+fn sigterm_after_1_5_s(tag: &str, role: Option<&str>) -> Stopped {
+    let dir = tempdir(tag);
+    let (cfg, name) =
+        common::experiment_copy(&dir, "panda_opspace_circle.toml", tag, common::NO_WATCHDOG);
+    let log = dir.join(format!("{tag}.mcap"));
     let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
     let mut run = spawn(&args, &dir);
-    let plant = child_pid(&run, "plant");
-    let _ = plant;
+    // Wait for the children either way (they exist once `run` started them).
+    let child = child_pid(&run, role.unwrap_or("plant"));
     std::thread::sleep(Duration::from_millis(1500));
-    signal(run.id(), libc::SIGTERM);
+    signal(if role.is_some() { child } else { run.id() }, libc::SIGTERM);
     let (status, took, out, err) = wait_exit(&mut run);
-    eprintln!("SIGTERM: run and its children stopped after {took:?}");
+    eprintln!(
+        "SIGTERM to {}: everything stopped after {took:?}",
+        role.unwrap_or("run")
+    );
     assert_eq!(code(&status), 0, "{out}\n{err}");
     assert!(
         out.contains("recorder exit code 0, plant exit code 0, controller exit code 0"),
         "{out}\n{err}"
     );
-    assert!(out.contains("interrupted"), "{out}");
     assert!(took < Duration::from_secs(1), "stopping took {took:?}");
     let l = read_log(&log);
     assert!(l.clean && l.finalized, "finalized with its summary");
+    Stopped {
+        dir,
+        cfg,
+        name,
+        out,
+        l,
+    }
+}
+
+#[test]
+fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
+    let _g = serial();
+    let Stopped {
+        dir,
+        cfg,
+        name,
+        out,
+        l,
+    } = sigterm_after_1_5_s("term", None);
+    assert!(out.contains("interrupted"), "{out}");
     assert!(l.metadata.contains_key("torqueloop.recorder"));
     assert!(
         l.metadata.contains_key("torqueloop.summary.plant"),
@@ -421,13 +461,7 @@ fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
         l.metadata.keys()
     );
     // Nothing of the experiment is left in iceoryx2.
-    assert!(
-        wait_until(Duration::from_secs(2), || existing_services(&name)
-            .unwrap()
-            .is_empty()),
-        "left behind: {:?}",
-        existing_services(&name)
-    );
+    assert_nothing_left(&name);
     // A second run of the same experiment right after works.
     let again = Command::new(EXE)
         .args(["run", cfg.to_str().unwrap(), "--duration", "0.3"])
@@ -444,30 +478,10 @@ fn sigterm_to_run_stops_everything_within_a_second_and_leaves_nothing_behind() {
 #[test]
 fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
     let _g = serial();
-    let dir = tempdir("termctl");
-    let (cfg, name) = common::experiment_copy(
-        &dir,
-        "panda_opspace_circle.toml",
-        "termctl",
-        common::NO_WATCHDOG,
-    );
-    let log = dir.join("termctl.mcap");
-    let args = ["run", cfg.to_str().unwrap(), "--out", log.to_str().unwrap()];
-    let mut run = spawn(&args, &dir);
-    let controller = child_pid(&run, "controller");
-    std::thread::sleep(Duration::from_millis(1500));
     // Only the controller: it asks the plant to end the run.
-    signal(controller, libc::SIGTERM);
-    let (status, took, out, err) = wait_exit(&mut run);
-    eprintln!("SIGTERM to the controller: everything stopped after {took:?}");
-    assert_eq!(code(&status), 0, "{out}\n{err}");
-    assert!(
-        out.contains("recorder exit code 0, plant exit code 0, controller exit code 0"),
-        "{out}\n{err}"
-    );
-    assert!(took < Duration::from_secs(1), "stopping took {took:?}");
-    let l = read_log(&log);
-    assert!(l.clean && l.finalized, "finalized with its summary");
+    let Stopped {
+        dir, name, out, l, ..
+    } = sigterm_after_1_5_s("termctl", Some("controller"));
     // The plant stopped early (the experiment has 5000 ticks; start-up of
     // a debug build on a loaded machine can take most of the 1.5 s) and
     // not in safe mode.
@@ -486,13 +500,7 @@ fn sigterm_to_the_controller_alone_ends_the_run_within_a_second() {
         unanswered_at_end < 20,
         "{unanswered_at_end} missed ticks at the end"
     );
-    assert!(
-        wait_until(Duration::from_secs(2), || existing_services(&name)
-            .unwrap()
-            .is_empty()),
-        "left behind: {:?}",
-        existing_services(&name)
-    );
+    assert_nothing_left(&name);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -545,13 +553,7 @@ fn after_a_sigkill_of_everything_the_next_run_starts_normally() {
         .unwrap();
     assert!(again.status.success(), "{}", text(&again));
     assert!(String::from_utf8_lossy(&again.stdout).contains("300 ticks"));
-    assert!(
-        wait_until(Duration::from_secs(2), || existing_services(&name)
-            .unwrap()
-            .is_empty()),
-        "left behind: {:?}",
-        existing_services(&name)
-    );
+    assert_nothing_left(&name);
     let l = read_log(&dir.join("again.mcap"));
     // The stale nodes are not taken for a dead controller.
     assert!(l.finalized && l.of_kind("safe_mode_enter").is_empty());

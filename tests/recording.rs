@@ -4,23 +4,12 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use torqueloop::config::{ClockMode, Experiment, Overrides};
 use torqueloop::log::ros::{self, JointState, PlantTiming, PoseStamped};
 use torqueloop::process::recorder::record_lockstep_in_process;
 
-fn experiment(name: &str, duration: f64) -> Experiment {
-    let o = Overrides {
-        clock: Some(ClockMode::Lockstep),
-        duration: Some(duration),
-        ..Overrides::default()
-    };
-    Experiment::load(&common::repo_path(&format!("configs/{name}.toml")), &o)
-        .unwrap_or_else(|e| panic!("{e}"))
-}
-
 #[test]
 fn in_process_lockstep_log_has_every_tick_once_with_the_published_values() {
-    let exp = experiment("planar2r_circle_computed_torque", 0.2);
+    let exp = common::lockstep_experiment("planar2r_circle_computed_torque", 0.2);
     let dir = tempdir();
     let out = dir.join("run.mcap");
     let (summary, stats) = record_lockstep_in_process(&exp, &out, 0.0).unwrap();
@@ -187,7 +176,7 @@ fn two_process_lockstep_log_equals_the_in_process_run_tick_for_tick() {
     assert!(out.contains("0 dropped"), "{out}");
     // The same experiment in-process: lockstep is a pure function of the
     // config, so every published value must be bit-identical.
-    let exp = experiment(name, 0.5);
+    let exp = common::lockstep_experiment(name, 0.5);
     let local_log = dir.join("local.mcap");
     record_lockstep_in_process(&exp, &local_log, 0.0).unwrap();
     let ipc_bytes = std::fs::read(&ipc_log).unwrap();

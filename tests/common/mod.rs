@@ -129,3 +129,15 @@ pub fn missed_commands(stdout: &str) -> u64 {
         })
         .expect("missed commands in the plant summary")
 }
+
+/// `configs/<name>.toml` loaded for a lockstep run of `duration` s.
+pub fn lockstep_experiment(name: &str, duration: f64) -> torqueloop::config::Experiment {
+    use torqueloop::config::{ClockMode, Experiment, Overrides};
+    let o = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        duration: Some(duration),
+        ..Overrides::default()
+    };
+    Experiment::load(&repo_path(&format!("configs/{name}.toml")), &o)
+        .unwrap_or_else(|e| panic!("{e}"))
+}
