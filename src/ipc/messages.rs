@@ -26,20 +26,32 @@
 //! # Handshake
 //!
 //! Every [`StateMsg`] also carries the plant's identity ([`Handshake`]:
-//! experiment-name hash, period, DOF, model fingerprint). The controller
+//! protocol version, experiment-name hash, period, DOF, model fingerprint),
+//! and every [`CommandMsg`] echoes the [`PROTOCOL_VERSION`]. The controller
 //! compares it with what its own copy of the experiment expects before it
 //! answers a state, and refuses a plant that differs — on the first state
 //! and on every later one (a few integer compares).
 //!
 //! Arrays have room for [`MAX_DOF`] joints; only the first `dof` entries are
 //! meaningful and the rest are kept at zero. There is no padding anywhere
-//! (`reserved` fills the tail of [`CommandMsg`]), so a raw byte dump of a
+//! (`reserved` fills the tail of [`StateMsg`]), so a raw byte dump of a
 //! message (e.g. by a recorder) is deterministic.
 
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Largest number of joints a message can carry.
 pub const MAX_DOF: usize = 12;
+
+/// The version of the wire protocol (docs/PROTOCOL.md): the layouts of
+/// [`StateMsg`] and [`CommandMsg`] and the rules of the exchange. Every
+/// state carries it ([`StateMsg::protocol_version`]) and every answer echoes
+/// it ([`CommandMsg::protocol_version`]); each side refuses the other on a
+/// difference, naming both versions.
+///
+/// Version 1 was the unversioned layout (a 344-byte `StateMsg`); version 2
+/// appended the version itself. Bump it with every change of a layout or a
+/// rule, and update docs/PROTOCOL.md (`tests/protocol_doc.rs` checks it).
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// One of the two loop processes, at either end of the messages: the plant
 /// (it writes [`StateMsg`]s) or the controller (it writes [`CommandMsg`]s).
@@ -237,6 +249,10 @@ pub struct StateMsg {
     pub experiment_hash: u64,
     /// Handshake: `Model::fingerprint()` of the plant's model as loaded.
     pub model_fingerprint: u64,
+    /// Handshake: the plant's [`PROTOCOL_VERSION`].
+    pub protocol_version: u32,
+    /// Always 0; keeps the layout padding-free.
+    pub reserved: u32,
 }
 
 impl StateMsg {
@@ -254,6 +270,8 @@ impl StateMsg {
             period_ns: 0,
             experiment_hash: 0,
             model_fingerprint: 0,
+            protocol_version: 0,
+            reserved: 0,
         }
     }
 
@@ -264,6 +282,7 @@ impl StateMsg {
             period_ns: self.period_ns,
             dof: self.dof,
             model_fingerprint: self.model_fingerprint,
+            protocol_version: self.protocol_version,
         }
     }
 
@@ -273,6 +292,7 @@ impl StateMsg {
         self.period_ns = h.period_ns;
         self.dof = h.dof;
         self.model_fingerprint = h.model_fingerprint;
+        self.protocol_version = h.protocol_version;
     }
 
     /// Zeroed message with `dof` joints.
@@ -368,12 +388,17 @@ pub struct Handshake {
     pub dof: u32,
     /// `Model::fingerprint()` of the plant's model.
     pub model_fingerprint: u64,
+    /// [`PROTOCOL_VERSION`] of the side it describes.
+    pub protocol_version: u32,
 }
 
 impl Handshake {
     /// Names of the fields in which `self` and `other` differ.
     pub fn differences(&self, other: &Self) -> Vec<&'static str> {
         let mut d = Vec::new();
+        if self.protocol_version != other.protocol_version {
+            d.push("protocol version");
+        }
         if self.experiment_hash != other.experiment_hash {
             d.push("experiment");
         }
@@ -389,7 +414,7 @@ impl Handshake {
         d
     }
 
-    /// `experiment #…, 1000 Hz (period 1000000 ns), 7 DOF, model fingerprint …`.
+    /// `protocol version 2, experiment #…, 1000 Hz (period 1000000 ns), 7 DOF, model fingerprint …`.
     pub fn describe(&self) -> String {
         let hz = if self.period_ns > 0 {
             format!("{} Hz", 1e9 / self.period_ns as f64)
@@ -397,9 +422,66 @@ impl Handshake {
             "no rate".into()
         };
         format!(
-            "experiment #{:016x}, {hz} (period {} ns), {} DOF, model fingerprint {:016x}",
-            self.experiment_hash, self.period_ns, self.dof, self.model_fingerprint
+            "protocol version {}, experiment #{:016x}, {hz} (period {} ns), {} DOF, model fingerprint {:016x}",
+            self.protocol_version,
+            self.experiment_hash,
+            self.period_ns,
+            self.dof,
+            self.model_fingerprint
         )
+    }
+}
+
+/// Why a plant refuses a command: the controller speaks another
+/// [`PROTOCOL_VERSION`] or answers with another number of joints.
+/// Checking is two integer compares ([`Refusal::of`]): the plant does it
+/// for every command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal {
+    /// The command's [`CommandMsg::protocol_version`].
+    pub controller_version: u32,
+    /// The command's `dof`.
+    pub controller_dof: u32,
+    /// The plant's [`PROTOCOL_VERSION`].
+    pub plant_version: u32,
+    /// The plant's DOF.
+    pub plant_dof: u32,
+}
+
+impl Refusal {
+    /// `Some` if a plant with `plant_dof` joints speaking this build's
+    /// [`PROTOCOL_VERSION`] must refuse `cmd`. Real-time safe.
+    #[inline]
+    pub fn of(cmd: &CommandMsg, plant_dof: u32) -> Option<Self> {
+        (cmd.protocol_version != PROTOCOL_VERSION || cmd.dof != plant_dof).then_some(Self {
+            controller_version: cmd.protocol_version,
+            controller_dof: cmd.dof,
+            plant_version: PROTOCOL_VERSION,
+            plant_dof,
+        })
+    }
+}
+
+impl core::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.controller_version != self.plant_version {
+            write!(
+                f,
+                "the controller speaks torqueloop protocol version {}, the plant version {}",
+                self.controller_version, self.plant_version
+            )?;
+            if self.controller_dof != self.plant_dof {
+                f.write_str("; ")?;
+            }
+        }
+        if self.controller_dof != self.plant_dof {
+            write!(
+                f,
+                "the controller answers for {} DOF, the plant has {}",
+                self.controller_dof, self.plant_dof
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -435,8 +517,10 @@ pub struct CommandMsg {
     pub quat_d: [f64; 4],
     /// Non-zero if `x_d`/`quat_d` are set.
     pub has_cartesian: u32,
-    /// Always 0; makes the layout padding-free (size 384 = 48 · 8).
-    pub reserved: u32,
+    /// The [`PROTOCOL_VERSION`] the controller speaks: it echoes the
+    /// state's [`StateMsg::protocol_version`] (until version 2 an always-0
+    /// `reserved` field that made the layout padding-free, size 384 = 48 · 8).
+    pub protocol_version: u32,
 }
 
 impl CommandMsg {
@@ -454,7 +538,7 @@ impl CommandMsg {
             x_d: [0.0; 3],
             quat_d: [0.0; 4],
             has_cartesian: 0,
-            reserved: 0,
+            protocol_version: 0,
         }
     }
 
@@ -466,9 +550,11 @@ impl CommandMsg {
     }
 
     /// Zeroed command answering `state`: `answers_seq = state.seq`, same
-    /// `dof`, `t_state_received_ns = received_ns`.
+    /// `dof`, `t_state_received_ns = received_ns`, this build's
+    /// [`PROTOCOL_VERSION`].
     pub fn answering(state: &StateMsg, received_ns: u64) -> Self {
         let mut m = Self::zeroed();
+        m.protocol_version = PROTOCOL_VERSION;
         m.answers_seq = state.seq;
         m.dof = state.dof.min(MAX_DOF as u32);
         m.t_state_received_ns = received_ns;
@@ -534,8 +620,8 @@ mod tests {
 
     #[test]
     fn layout_is_fixed_and_padding_free() {
-        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8);
-        assert_eq!(size_of::<StateMsg>(), 344);
+        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8 + 8);
+        assert_eq!(size_of::<StateMsg>(), 352);
         assert_eq!(align_of::<StateMsg>(), 8);
         assert_eq!(offset_of!(StateMsg, seq), 0);
         assert_eq!(offset_of!(StateMsg, t_plant), 8);
@@ -548,6 +634,8 @@ mod tests {
         assert_eq!(offset_of!(StateMsg, period_ns), 320);
         assert_eq!(offset_of!(StateMsg, experiment_hash), 328);
         assert_eq!(offset_of!(StateMsg, model_fingerprint), 336);
+        assert_eq!(offset_of!(StateMsg, protocol_version), 344);
+        assert_eq!(offset_of!(StateMsg, reserved), 348);
 
         assert_eq!(size_of::<CommandMsg>(), 384);
         assert_eq!(align_of::<CommandMsg>(), 8);
@@ -562,7 +650,7 @@ mod tests {
         assert_eq!(offset_of!(CommandMsg, x_d), 320);
         assert_eq!(offset_of!(CommandMsg, quat_d), 344);
         assert_eq!(offset_of!(CommandMsg, has_cartesian), 376);
-        assert_eq!(offset_of!(CommandMsg, reserved), 380);
+        assert_eq!(offset_of!(CommandMsg, protocol_version), 380);
     }
 
     #[test]
@@ -582,6 +670,7 @@ mod tests {
             period_ns: 1_000_000,
             dof: 7,
             model_fingerprint: 42,
+            protocol_version: PROTOCOL_VERSION,
         };
         let mut s = StateMsg::zeroed();
         s.set_handshake(&h);
@@ -594,9 +683,42 @@ mod tests {
             ..h
         };
         assert_eq!(h.differences(&other), ["experiment", "rate"]);
+        let old = Handshake {
+            protocol_version: 1,
+            ..h
+        };
+        assert_eq!(h.differences(&old), ["protocol version"]);
+        assert!(old.describe().starts_with("protocol version 1, "));
         assert!(h.describe().contains("1000 Hz"), "{}", h.describe());
         assert!(h.describe().contains("7 DOF"));
         assert_ne!(experiment_hash("a"), experiment_hash("b"));
+    }
+
+    #[test]
+    fn the_plant_refuses_another_version_or_dof_naming_both_sides() {
+        let s = StateMsg::with_dof(7).unwrap();
+        let mut c = CommandMsg::answering(&s, 0);
+        assert_eq!(Refusal::of(&c, 7), None);
+        c.protocol_version = 1;
+        let r = Refusal::of(&c, 7).expect("old version refused");
+        assert_eq!(
+            r.to_string(),
+            format!(
+                "the controller speaks torqueloop protocol version 1, the plant version {PROTOCOL_VERSION}"
+            )
+        );
+        c.protocol_version = PROTOCOL_VERSION;
+        let r = Refusal::of(&c, 6).expect("wrong dof refused");
+        assert_eq!(
+            r.to_string(),
+            "the controller answers for 7 DOF, the plant has 6"
+        );
+        c.protocol_version = 9;
+        let both = Refusal::of(&c, 6).unwrap().to_string();
+        assert!(
+            both.contains("version 9") && both.contains("7 DOF"),
+            "{both}"
+        );
     }
 
     #[test]

@@ -68,8 +68,8 @@ pub type StateSubscriber = Subscriber<StateMsg>;
 pub type CommandSubscriber = Subscriber<CommandMsg>;
 
 /// The shared-memory layout of the data services: each blackboard value is
-/// a message with the [`Generation`] its publisher gave it.
-mod slot {
+/// a message with the [`Generation`] its publisher gave it (docs/PROTOCOL.md).
+pub(super) mod slot {
     use iceoryx2::prelude::ZeroCopySend;
 
     use crate::ipc::messages::{CommandMsg, StateMsg};
@@ -106,16 +106,16 @@ mod slot {
     #[derive(Debug, Clone, Copy, ZeroCopySend)]
     #[type_name("torqueloop::StateSlot")]
     pub struct StateSlot {
-        generation: Generation,
-        msg: StateMsg,
+        pub(in crate::ipc) generation: Generation,
+        pub(in crate::ipc) msg: StateMsg,
     }
 
     #[repr(C)]
     #[derive(Debug, Clone, Copy, ZeroCopySend)]
     #[type_name("torqueloop::CommandSlot")]
     pub struct CommandSlot {
-        generation: Generation,
-        msg: CommandMsg,
+        pub(in crate::ipc) generation: Generation,
+        pub(in crate::ipc) msg: CommandMsg,
     }
 
     /// How a [`Message`](super::Message) sits in its blackboard (not

@@ -17,7 +17,9 @@ use serde::Serialize;
 use crate::config::Experiment;
 use crate::control::{self, ControlOutput, Controller};
 use crate::dynamics::{self, Data, ik::rotation_log};
-use crate::ipc::{CommandMsg, Handshake, StateMsg, command_flags, experiment_hash, state_flags};
+use crate::ipc::{
+    CommandMsg, Handshake, PROTOCOL_VERSION, StateMsg, command_flags, experiment_hash, state_flags,
+};
 use crate::model::Model;
 use crate::safety::{Action, CommandVerdict, SafeModeReasons, Safety, SafetyState, Supervisor};
 use crate::sim::{Plant, PlantOptions, StepReport};
@@ -31,6 +33,7 @@ pub fn handshake_of(exp: &Experiment) -> Handshake {
         period_ns: exp.period_ns,
         dof: exp.plant_model.dof() as u32,
         model_fingerprint: exp.plant_model.fingerprint(),
+        protocol_version: PROTOCOL_VERSION,
     }
 }
 
@@ -401,7 +404,11 @@ impl ControllerCore {
         Self {
             controller,
             out: ControlOutput::new(n),
-            cmd: CommandMsg::zeroed(),
+            // The stop request before the first answer speaks the protocol too.
+            cmd: CommandMsg {
+                protocol_version: PROTOCOL_VERSION,
+                ..CommandMsg::zeroed()
+            },
         }
     }
 
