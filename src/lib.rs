@@ -7,10 +7,11 @@
 //! control laws; runtime — [`rt`] clock, waits and scheduling, [`ipc`]
 //! iceoryx2 transport, [`safety`] watchdog and safe mode, [`log`] the MCAP
 //! log, [`config`] experiment files, [`process`] plant, controller, recorder
-//! and launcher, [`analysis`] and [`jitter`] offline tooling, [`cli`] the
-//! commands.
+//! and launcher, [`client`] your own controller for a plant, [`analysis`]
+//! and [`jitter`] offline tooling, [`cli`] the commands.
 
 pub mod analysis;
+pub mod client;
 pub mod config;
 pub mod control;
 pub mod dynamics;

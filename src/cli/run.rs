@@ -115,6 +115,33 @@ pub struct RunArgs {
     pub json_dir: Option<PathBuf>,
     #[command(flatten)]
     pub inject: InjectArgs,
+    /// Start the recorder and the plant only, and wait for a controller of
+    /// your own to attach (docs/PROTOCOL.md; the Rust `torqueloop::client`
+    /// or the Python package in python/).
+    #[arg(long)]
+    pub external_controller: bool,
+    /// With --external-controller: how long the plant waits for the
+    /// controller to attach [s]; nobody attaching ends the run (exit 3).
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = DEFAULT_ATTACH_TIMEOUT_S,
+        requires = "external_controller",
+        value_parser = parse_timeout
+    )]
+    pub attach_timeout: f64,
+}
+
+/// `--attach-timeout`'s default [s].
+pub const DEFAULT_ATTACH_TIMEOUT_S: f64 = 30.0;
+
+/// A timeout in seconds: a positive finite number.
+fn parse_timeout(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err(format!("`{s}` is not a positive number of seconds")),
+        Err(_) => Err(format!("`{s}` is not a number")),
+    }
 }
 
 /// Test hooks (hidden from `--help`): fault injection in the controller.
@@ -165,6 +192,10 @@ pub struct LoopArgs {
     /// first tick (what `run` passes when it starts the recorder).
     #[arg(long)]
     pub wait_recorder: bool,
+    /// Plant: how long to wait for a controller to attach [s] (default 10;
+    /// `run --external-controller` passes its `--attach-timeout`).
+    #[arg(long, value_name = "S", value_parser = parse_timeout)]
+    pub attach_timeout: Option<f64>,
     #[command(flatten)]
     pub inject: InjectArgs,
 }
@@ -197,6 +228,7 @@ fn loop_options(args: &LoopArgs) -> LoopOptions {
             .wait_recorder
             .then_some(Duration::from_secs(RECORDER_WAIT_S)),
         inject_nan: args.inject.injection(),
+        attach_timeout: args.attach_timeout.map(Duration::from_secs_f64),
     }
 }
 
@@ -269,6 +301,12 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
             "normal"
         },
     );
+    if let Some(r) = &out.last_refusal {
+        println!(
+            "plant: refused {} commands (counted as missed): {r}",
+            out.refused
+        );
+    }
     print_histograms("plant", &out.histograms);
     if exp.clock == ClockMode::Realtime {
         println!(
@@ -282,6 +320,7 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
             "summary": s,
             "interrupted": out.interrupted,
             "overruns": out.overruns,
+            "refused_commands": out.refused,
             "realtime": out.rt,
             "histograms": histogram_json(&out.histograms),
             "telemetry": telemetry_json(&out.telemetry),
@@ -468,6 +507,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         return bad_input(format!("{}: no such experiment file", path.display()));
     }
     let exp = load(&path, &args.overrides)?;
+    if args.external_controller && args.inject.inject_nan_after.is_some() {
+        return bad_input(
+            "--inject-nan-after needs the built-in controller, not --external-controller",
+        );
+    }
     let log = (!args.no_record).then(|| log_path(&exp));
     println!(
         "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}, log {}",
@@ -490,9 +534,28 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         }),
         json_dir: args.json_dir.clone(),
         controller_args: args.inject.to_args(),
+        external_controller: args
+            .external_controller
+            .then(|| Duration::from_secs_f64(args.attach_timeout)),
         clock: exp.clock,
         refusal_exit_code: EXIT_BAD_INPUT.into(),
     };
+    if args.external_controller {
+        println!(
+            "run: external controller: the plant waits up to {} s for a controller of experiment {:?} \
+             ({} DOF, {} Hz, protocol version {}) to attach to its services torqueloop/{}/…, e.g.\n  \
+             cargo run --release --example pd_gravity_client -- --config {}\n  \
+             python3 python/examples/pd_gravity.py --config {}",
+            args.attach_timeout,
+            exp.name,
+            exp.plant_model.dof(),
+            exp.rate_hz,
+            crate::ipc::PROTOCOL_VERSION,
+            exp.name,
+            path.display(),
+            path.display()
+        );
+    }
     let outcome = launcher::launch(&plan, &mut |notice, st| match notice {
         Notice::ControllerGoneLockstep => eprintln!(
             "run: the controller stopped ({}); a lockstep plant stops too",

@@ -89,6 +89,10 @@ pub struct Launch {
     pub json_dir: Option<PathBuf>,
     /// Extra arguments of the controller (the fault-injection test hooks).
     pub controller_args: Vec<String>,
+    /// `None`: start the built-in controller. `Some(s)`: external
+    /// controller mode (`run --external-controller`): no controller
+    /// process; the plant waits this long for one to attach.
+    pub external_controller: Option<Duration>,
     /// The experiment's clock (what a dead controller means for the plant).
     pub clock: ClockMode,
     /// The exit code with which a child refuses the configuration.
@@ -101,6 +105,7 @@ impl Launch {
     pub fn child_args(&self, role: Role) -> Option<Vec<OsString>> {
         let overrides = match role {
             Role::Recorder => self.recorder_overrides.as_ref()?,
+            Role::Controller if self.external_controller.is_some() => return None,
             Role::Plant | Role::Controller => &self.overrides,
         };
         let mut a: Vec<OsString> = vec![
@@ -118,6 +123,10 @@ impl Launch {
         }
         if role == Role::Controller {
             a.extend(self.controller_args.iter().map(OsString::from));
+        }
+        if let (Role::Plant, Some(s)) = (role, self.external_controller) {
+            a.push("--attach-timeout".into());
+            a.push(s.as_secs_f64().to_string().into());
         }
         Some(a)
     }
@@ -319,6 +328,7 @@ mod tests {
             ]),
             json_dir: Some(PathBuf::from("out")),
             controller_args: vec!["--inject-nan-after".into(), "5".into()],
+            external_controller: None,
             clock: ClockMode::Realtime,
             refusal_exit_code: 2,
         }
@@ -374,6 +384,21 @@ mod tests {
             join(bare.child_args(Role::Controller).unwrap()),
             "controller --config exp.toml --duration 2"
         );
+    }
+
+    #[test]
+    fn an_external_controller_run_starts_no_controller_and_tells_the_plant_to_wait() {
+        let l = Launch {
+            external_controller: Some(Duration::from_secs(30)),
+            ..plan()
+        };
+        assert_eq!(l.child_args(Role::Controller), None);
+        assert_eq!(
+            join(l.child_args(Role::Plant).unwrap()),
+            "plant --config exp.toml --duration 2 --summary-json out/plant.json --wait-recorder \
+             --attach-timeout 30"
+        );
+        assert!(l.child_args(Role::Recorder).is_some());
     }
 
     #[test]

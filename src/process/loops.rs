@@ -31,8 +31,9 @@ use crate::ipc::telemetry::{
     ReportMsg, TelemetryOptions, TelemetryPipe, report_kind,
 };
 use crate::ipc::{
-    CommandMsg, CommandPublisher, CommandSubscriber, Endpoint, Handshake, IpcError, Peer,
-    PeerMonitor, StateMsg, StatePublisher, StateSubscriber, WaitOutcome,
+    CommandMsg, CommandPublisher, CommandSubscriber, Endpoint, Handshake, IpcError,
+    PROTOCOL_VERSION, Peer, PeerMonitor, Refusal, StateMsg, StatePublisher, StateSubscriber,
+    WaitOutcome,
 };
 use crate::rt::hist::{self, LatencyHistogram, LatencyStats};
 use crate::rt::{self, RtError, RtReport, RtSettings, WaitStrategy, now_ns};
@@ -55,8 +56,10 @@ pub enum ProcessError {
     Rt(#[from] RtError),
     #[error(transparent)]
     Build(#[from] BuildError),
-    #[error("no controller answered within {} s (is `torqueloop controller` running for experiment {experiment:?}?)", STARTUP_TIMEOUT_NS / 1_000_000_000)]
-    NoController { experiment: String },
+    #[error(
+        "no controller attached to experiment {experiment:?} within {waited_s} s: start one for it (`torqueloop controller --config EXP.toml`, or your own client: docs/PROTOCOL.md)"
+    )]
+    NoController { experiment: String, waited_s: f64 },
     #[error("no plant published within {} s (is `torqueloop plant` running for experiment {experiment:?}?)", STARTUP_TIMEOUT_NS / 1_000_000_000)]
     NoPlant { experiment: String },
     #[error("the controller stopped answering at tick {tick} (lockstep waits at most {} ms)", LOCKSTEP_ANSWER_TIMEOUT_NS / 1_000_000)]
@@ -77,6 +80,27 @@ pub enum ProcessError {
         last_seq: Option<u64>,
         silent_ms: u64,
     },
+    #[error(
+        "refusing the plant of experiment {experiment:?}: it speaks torqueloop protocol version {plant}, this controller version {controller}. Use a controller (client library) built for protocol version {plant}, or a plant built for version {controller}."
+    )]
+    ProtocolMismatch {
+        experiment: String,
+        plant: u32,
+        controller: u32,
+    },
+    #[error(
+        "refusing the plant of experiment {experiment:?}: it has {plant} DOF, this controller {controller}. Attach a controller for the plant's robot."
+    )]
+    DofMismatch {
+        experiment: String,
+        plant: u32,
+        controller: u32,
+    },
+    #[error(
+        "the plant refused the controller's command at tick {tick}: {}; a lockstep plant cannot go on without a controller it accepts",
+        refusal
+    )]
+    ControllerRefused { tick: u64, refusal: Refusal },
     #[error("{}", mismatch_message(experiment, file, plant, expected, *declared_mismatch))]
     HandshakeMismatch {
         experiment: String,
@@ -104,7 +128,13 @@ impl ProcessError {
 
     /// The two sides run different configurations (exit code 2).
     pub fn is_config_mismatch(&self) -> bool {
-        matches!(self, ProcessError::HandshakeMismatch { .. })
+        matches!(
+            self,
+            ProcessError::HandshakeMismatch { .. }
+                | ProcessError::ProtocolMismatch { .. }
+                | ProcessError::DofMismatch { .. }
+                | ProcessError::ControllerRefused { .. }
+        )
     }
 }
 
@@ -151,6 +181,10 @@ pub struct PlantOutcome {
     /// Realtime: ticks whose wake-up came after the next deadline.
     pub overruns: u64,
     pub telemetry: ForwarderStats,
+    /// Commands the plant refused ([`Refusal`]: another protocol version or
+    /// DOF), and the last refusal.
+    pub refused: u64,
+    pub last_refusal: Option<Refusal>,
 }
 
 #[derive(Debug)]
@@ -170,6 +204,9 @@ pub struct LoopOptions {
     pub wait_for_recorder: Option<Duration>,
     /// Test hook of the controller: NaN torques (see [`NanInjection`]).
     pub inject_nan: Option<NanInjection>,
+    /// How long the plant waits for a controller to attach (default
+    /// [`STARTUP_TIMEOUT_NS`]).
+    pub attach_timeout: Option<Duration>,
 }
 
 /// The plant's per-tick measurements: preallocated histograms and the
@@ -379,6 +416,11 @@ fn telemetry<R: crate::ipc::telemetry::LogRecord>(
     exp: &Experiment,
     opts: &LoopOptions,
 ) -> Result<TelemetryPipe<R>, ProcessError> {
+    Ok(TelemetryPipe::spawn(&telemetry_options(exp, opts))?)
+}
+
+/// The telemetry settings of a loop of `exp`.
+fn telemetry_options(exp: &Experiment, opts: &LoopOptions) -> TelemetryOptions {
     let mut t = TelemetryOptions::new(&exp.name);
     t.wait_for_subscriber = opts.wait_for_recorder;
     // Lockstep has no deadline: wait for the recorder rather than drop.
@@ -390,7 +432,7 @@ fn telemetry<R: crate::ipc::telemetry::LogRecord>(
     };
     // At least 1.5 s of records, whatever the rate.
     t.ring_capacity = ((exp.rate_hz * 1.5) as usize).max(DEFAULT_RING_CAPACITY);
-    Ok(TelemetryPipe::spawn(&t)?)
+    t
 }
 
 fn rt_settings(exp: &Experiment, core: Option<usize>, priority: i32) -> RtSettings {
@@ -427,7 +469,11 @@ pub fn plant_monitor_interval(exp: &Experiment) -> Duration {
 /// How often the controller's helper thread looks for a dead plant: two
 /// periods, within 1 … 10 ms.
 pub fn controller_monitor_interval(exp: &Experiment) -> Duration {
-    Duration::from_nanos(exp.period_ns.saturating_mul(2).clamp(1_000_000, 10_000_000))
+    monitor_interval_of(exp.period_ns)
+}
+
+fn monitor_interval_of(period_ns: u64) -> Duration {
+    Duration::from_nanos(period_ns.saturating_mul(2).clamp(1_000_000, 10_000_000))
 }
 
 /// Test hook: make the controller answer states `after .. after + count`
@@ -478,6 +524,9 @@ pub enum CommandWait {
 pub enum Offer {
     /// A controller answered: the first tick applies that answer.
     Answered,
+    /// A controller answered, but the plant refuses it (another protocol
+    /// version or DOF): the plant waits for another.
+    Refused(Refusal),
     /// SIGINT/SIGTERM or a stop request came first: the run ends before
     /// its first tick.
     Stopped,
@@ -511,6 +560,13 @@ pub struct PlantLoop {
     /// Lockstep: the controller died or fell silent (the run ends, its log
     /// and reports are still flushed).
     lost: Option<ProcessError>,
+    /// The plant's DOF (what a command must answer for).
+    dof: u32,
+    /// Commands refused so far, and the last refusal.
+    refused: u64,
+    last_refusal: Option<Refusal>,
+    /// How long [`handshake`](Self::handshake) waits for a controller.
+    attach_timeout_ns: u64,
     _endpoint: Endpoint,
 }
 
@@ -549,8 +605,34 @@ impl PlantLoop {
             started: false,
             interrupted: false,
             lost: None,
+            dof: exp.plant_model.dof() as u32,
+            refused: 0,
+            last_refusal: None,
+            attach_timeout_ns: opts
+                .attach_timeout
+                .map_or(STARTUP_TIMEOUT_NS, |d| d.as_nanos() as u64),
             _endpoint: endpoint,
         })
+    }
+
+    /// `cmd` unless the plant refuses it ([`Refusal`]), which is counted.
+    /// Real-time safe.
+    #[inline]
+    fn accept(&mut self, cmd: Option<CommandMsg>) -> Option<CommandMsg> {
+        let c = cmd?;
+        match Refusal::of(&c, self.dof) {
+            None => Some(c),
+            Some(r) => {
+                self.refused += 1;
+                self.last_refusal = Some(r);
+                None
+            }
+        }
+    }
+
+    /// Commands refused so far.
+    pub fn refused(&self) -> u64 {
+        self.refused
     }
 
     /// One round of the start-up handshake: publishes state 0 and waits up
@@ -562,6 +644,10 @@ impl PlantLoop {
                 .commands
                 .wait_for_answer_timeout(0, WaitStrategy::Event, wait_ns)
             {
+                WaitOutcome::Received(c) if let Some(r) = Refusal::of(&c, self.dof) => {
+                    self.accept(Some(c));
+                    Offer::Refused(r)
+                }
                 WaitOutcome::Received(c) => {
                     self.pending = Some(c);
                     self.started = true;
@@ -581,10 +667,14 @@ impl PlantLoop {
     }
 
     /// The start-up handshake: offers state 0 (every 20 ms) until a
-    /// controller answers it, at most [`STARTUP_TIMEOUT_NS`]. `false`: the
-    /// run was stopped before it began (SIGINT/SIGTERM, a stop request).
+    /// controller answers it, at most [`LoopOptions::attach_timeout`]
+    /// (default [`STARTUP_TIMEOUT_NS`]). A controller the plant refuses
+    /// (another protocol version or DOF) is told so on stderr, naming both
+    /// sides, and the plant waits on for another. `false`: the run was
+    /// stopped before it began (SIGINT/SIGTERM, a stop request).
     pub fn handshake(&mut self) -> Result<bool, ProcessError> {
         let start = now_ns();
+        let mut told: Option<Refusal> = None;
         loop {
             match self.offer(20_000_000)? {
                 Offer::Answered => return Ok(true),
@@ -592,12 +682,22 @@ impl PlantLoop {
                     self.interrupted = true;
                     return Ok(false);
                 }
-                Offer::Waiting if now_ns() - start > STARTUP_TIMEOUT_NS => {
-                    return Err(ProcessError::NoController {
-                        experiment: self.experiment.clone(),
-                    });
+                Offer::Refused(r) => {
+                    if told != Some(r) {
+                        eprintln!(
+                            "plant: refusing the controller that answered for experiment {:?}: {r}; waiting for another",
+                            self.experiment
+                        );
+                        told = Some(r);
+                    }
                 }
                 Offer::Waiting => {}
+            }
+            if now_ns() - start > self.attach_timeout_ns {
+                return Err(ProcessError::NoController {
+                    experiment: self.experiment.clone(),
+                    waited_s: self.attach_timeout_ns as f64 / 1e9,
+                });
             }
         }
     }
@@ -612,10 +712,13 @@ impl PlantLoop {
         let seq = self.core.state().seq;
         let (cmd, scheduled_ns, woke_ns, realtime) = match wait {
             CommandWait::Poll(w) => {
-                let cmd = self
-                    .pending
-                    .take()
-                    .or_else(|| self.commands.try_receive_answer(seq));
+                let cmd = match self.pending.take() {
+                    Some(c) => Some(c),
+                    None => {
+                        let c = self.commands.try_receive_answer(seq);
+                        self.accept(c)
+                    }
+                };
                 let d = self.monitor.deaths();
                 if d != self.deaths {
                     self.deaths = d;
@@ -625,7 +728,22 @@ impl PlantLoop {
             }
             CommandWait::Answer => {
                 let waited = now_ns();
-                let Some(cmd) = self.pending.take().or_else(|| self.wait_for_answer(seq)) else {
+                let answer = match self.pending.take() {
+                    Some(c) => Some(c),
+                    None => {
+                        let c = self.wait_for_answer(seq);
+                        let accepted = self.accept(c);
+                        if c.is_some()
+                            && accepted.is_none()
+                            && let Some(refusal) = self.last_refusal
+                        {
+                            self.lost =
+                                Some(ProcessError::ControllerRefused { tick: seq, refusal });
+                        }
+                        accepted
+                    }
+                };
+                let Some(cmd) = answer else {
                     self.interrupted = self.lost.is_none();
                     // Re-publish state `seq` marked final so the controller
                     // stops; the recorder already has it and ignores the
@@ -712,6 +830,8 @@ impl PlantLoop {
             started,
             interrupted,
             lost,
+            refused,
+            last_refusal,
             ..
         } = self;
         if started {
@@ -734,6 +854,7 @@ impl PlantLoop {
             "first_safe_mode_tick": summary.first_safe_mode_tick,
             "ended_in_safe_mode": summary.ended_in_safe_mode,
             "controller_deaths": summary.controller_deaths,
+            "refused_commands": refused,
             "overruns": overruns,
             "interrupted": interrupted,
             "telemetry_ring_dropped": ins.dropped(),
@@ -747,6 +868,8 @@ impl PlantLoop {
             histograms,
             overruns,
             telemetry,
+            refused,
+            last_refusal,
         };
         match lost {
             Some(e) => Err(e),
@@ -791,32 +914,111 @@ pub fn run_plant(exp: &Experiment, opts: &LoopOptions) -> Result<PlantOutcome, P
 /// dead-node detection.
 pub const LOCKSTEP_SLICE_NS: u64 = 20_000_000;
 
-/// The controller process's loop: its ports, its [`ControllerCore`], the
-/// monitor of the plant and its instruments. [`step`](Self::step) is one
-/// wait for a state and at most one answer (allocation-free).
+/// What a [`ControllerLink`] expects of the plant's [`Handshake`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Expect {
+    /// The handshake of the controller's own experiment file: every state
+    /// must carry exactly this ([`ProcessError::HandshakeMismatch`]).
+    Experiment {
+        handshake: Handshake,
+        /// The experiment file (named in a mismatch).
+        file: String,
+        /// The experiment gives the controller a deliberately different model.
+        declared_mismatch: bool,
+    },
+    /// Learn it from the first state (a client attached by experiment
+    /// name): that state must speak this build's [`PROTOCOL_VERSION`] and,
+    /// if given, have `dof` joints; every later state must carry the same
+    /// handshake as the first.
+    FirstState { dof: Option<u32> },
+}
+
+/// How a [`ControllerLink`] attaches.
+#[derive(Debug, Clone)]
+pub struct LinkSetup {
+    /// The experiment (its services) to attach to.
+    pub experiment: String,
+    /// The iceoryx2 node name (`"controller"` for the built-in one).
+    pub node_name: String,
+    pub expect: Expect,
+    /// The plant's period if known in advance [ns]; else learned from the
+    /// first state (1 ms assumed until then).
+    pub period_ns: Option<u64>,
+    /// How states are awaited.
+    pub strategy: WaitStrategy,
+    /// Telemetry to the recorder (`None`: no log records).
+    pub telemetry: Option<TelemetryOptions>,
+    /// How long the first state is waited for [ns].
+    pub attach_timeout_ns: u64,
+}
+
+impl LinkSetup {
+    /// The built-in controller's link for `exp`: the experiment's
+    /// handshake, wait strategy ([`controller_wait`] in realtime, events in
+    /// lockstep) and telemetry.
+    pub fn of(exp: &Experiment, opts: &LoopOptions) -> Self {
+        Self {
+            experiment: exp.name.clone(),
+            node_name: "controller".into(),
+            expect: Expect::Experiment {
+                handshake: handshake_of(exp),
+                file: exp.path.display().to_string(),
+                declared_mismatch: exp.declares_model_mismatch(),
+            },
+            period_ns: Some(exp.period_ns),
+            strategy: match exp.clock {
+                ClockMode::Realtime => controller_wait(exp),
+                ClockMode::Lockstep => WaitStrategy::Event,
+            },
+            telemetry: Some(telemetry_options(exp, opts)),
+            attach_timeout_ns: STARTUP_TIMEOUT_NS,
+        }
+    }
+}
+
+/// What one [`ControllerLink::wait`] came to.
+#[derive(Debug, Clone, Copy)]
+pub enum Next {
+    /// A new state that passed the handshake check: answer it with
+    /// [`ControllerLink::send`]. `received_ns`: when it was taken.
+    State { state: StateMsg, received_ns: u64 },
+    /// Nothing to answer this time (a wait slice ended, or a repeat of an
+    /// answered state): wait again.
+    Idle,
+    /// The run is over for this controller (final state answered, a signal,
+    /// the plant refused, lost or gone):
+    /// [`finish`](ControllerLink::finish) tells how it ended.
+    Stop,
+}
+
+/// A controller's attachment to a running plant, whatever computes the
+/// torques: its ports, the monitor of the plant, the handshake check, the
+/// silence and start-up timeouts, the stop request and the instruments.
+/// [`ControllerLoop`] (the built-in laws) and
+/// [`crate::client::Client`] (a user's own controller) are this plus
+/// their way of computing a command. [`wait`](Self::wait) and
+/// [`send`](Self::send) are allocation-free.
 ///
-/// Every state is checked against the experiment's [`Handshake`] before it
-/// is answered. The [`PeerMonitor`] watches the plant: when its process
-/// dies (iceoryx2 dead-node detection) or its writer goes away without a
-/// final state, the wait ends at once ([`ProcessError::PlantDied`],
+/// The [`PeerMonitor`] watches the plant: when its process dies (iceoryx2
+/// dead-node detection) or its writer goes away without a final state, the
+/// wait ends at once ([`ProcessError::PlantDied`],
 /// [`ProcessError::PlantLeft`]); a plant that is alive but silent for
 /// [`PLANT_SILENCE_PERIODS`] ends it too ([`ProcessError::PlantLost`]).
-pub struct ControllerLoop {
-    core: ControllerCore,
+pub struct ControllerLink {
     states: StateSubscriber,
     commands: CommandPublisher,
     monitor: PeerMonitor,
     ins: ControllerInstruments,
     strategy: WaitStrategy,
-    expected: Handshake,
-    inject: Option<NanInjection>,
+    expect: Expect,
+    /// The handshake every state must carry (known from the start, or from
+    /// the first state).
+    expected: Option<Handshake>,
     period_ns: u64,
     /// How long a silent plant is waited for.
     silence: u64,
+    attach_timeout_ns: u64,
     experiment: String,
-    /// The experiment file (for a handshake mismatch).
-    file: String,
-    declared_mismatch: bool,
     started: bool,
     last_seq: Option<u64>,
     last_rx: u64,
@@ -824,47 +1026,53 @@ pub struct ControllerLoop {
     ticks: u64,
     interrupted: bool,
     failure: Option<ProcessError>,
+    /// The last command sent (the stop request repeats it with STOP).
+    last_cmd: CommandMsg,
     _endpoint: Endpoint,
 }
 
-impl ControllerLoop {
-    /// The controller of `exp`: endpoint and ports, the control law, the
-    /// monitor of the plant and the telemetry pipe (helper threads start
-    /// here: apply the real-time settings after this). Realtime waits for
-    /// states with [`controller_wait`], lockstep with events. Not real-time
-    /// safe.
-    pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
-        let strategy = match exp.clock {
-            ClockMode::Realtime => controller_wait(exp),
-            ClockMode::Lockstep => WaitStrategy::Event,
-        };
-        let endpoint = Endpoint::builder(&exp.name)
-            .node_name("controller")
+fn silence_of(period_ns: u64) -> u64 {
+    (period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS)
+}
+
+impl ControllerLink {
+    /// Attach: endpoint and ports (refused with
+    /// [`IpcError::WriterExists`] while another controller is attached),
+    /// the monitor of the plant, the telemetry pipe. Helper threads start
+    /// here: apply the real-time settings after this. Not real-time safe.
+    pub fn new(setup: LinkSetup) -> Result<Self, ProcessError> {
+        let endpoint = Endpoint::builder(&setup.experiment)
+            .node_name(&setup.node_name)
             .events(true)
             .create()?;
         let (states, commands) = endpoint.controller_ports()?;
-        let core = ControllerCore::new(exp.build_controller()?);
+        let period_ns = setup.period_ns.unwrap_or(1_000_000);
         let monitor = PeerMonitor::spawn(
-            &exp.name,
+            &setup.experiment,
             Peer::Plant,
-            controller_monitor_interval(exp),
+            monitor_interval_of(period_ns),
             Some(endpoint.stop_token()),
         )?;
-        let ins = ControllerInstruments::new(Some(telemetry::<ControllerRecord>(exp, opts)?));
+        let pipe = match &setup.telemetry {
+            Some(t) => Some(TelemetryPipe::spawn(t)?),
+            None => None,
+        };
+        let expected = match &setup.expect {
+            Expect::Experiment { handshake, .. } => Some(*handshake),
+            Expect::FirstState { .. } => None,
+        };
         Ok(Self {
-            core,
             states,
             commands,
             monitor,
-            ins,
-            strategy,
-            expected: handshake_of(exp),
-            inject: opts.inject_nan,
-            period_ns: exp.period_ns,
-            silence: (exp.period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS),
-            experiment: exp.name.clone(),
-            file: exp.path.display().to_string(),
-            declared_mismatch: exp.declares_model_mismatch(),
+            ins: ControllerInstruments::new(pipe),
+            strategy: setup.strategy,
+            expect: setup.expect,
+            expected,
+            period_ns,
+            silence: silence_of(period_ns),
+            attach_timeout_ns: setup.attach_timeout_ns,
+            experiment: setup.experiment,
             started: false,
             last_seq: None,
             last_rx: 0,
@@ -872,6 +1080,10 @@ impl ControllerLoop {
             ticks: 0,
             interrupted: false,
             failure: None,
+            last_cmd: CommandMsg {
+                protocol_version: PROTOCOL_VERSION,
+                ..CommandMsg::zeroed()
+            },
             _endpoint: endpoint,
         })
     }
@@ -881,7 +1093,7 @@ impl ControllerLoop {
         self.strategy
     }
 
-    /// Wait for states with `strategy` instead of the experiment's.
+    /// Wait for states with `strategy` instead.
     pub fn set_strategy(&mut self, strategy: WaitStrategy) {
         self.strategy = strategy;
     }
@@ -891,9 +1103,24 @@ impl ControllerLoop {
         self.ticks
     }
 
-    /// One wait for the next state, answered if it is new. The start-up
-    /// and silence timeouts count from the first call. Real-time safe.
-    pub fn step(&mut self) -> Result<Flow, ProcessError> {
+    /// The plant's handshake, once known (at once for
+    /// [`Expect::Experiment`], from the first state for
+    /// [`Expect::FirstState`]).
+    pub fn handshake(&self) -> Option<Handshake> {
+        self.expected
+    }
+
+    /// The experiment attached to.
+    pub fn experiment(&self) -> &str {
+        &self.experiment
+    }
+
+    /// One wait for the next state. The start-up and silence timeouts
+    /// count from the first call. Real-time safe.
+    pub fn wait(&mut self) -> Result<Next, ProcessError> {
+        if self.failure.is_some() {
+            return Ok(Next::Stop);
+        }
         if !self.started {
             self.started = true;
             self.last_rx = now_ns();
@@ -902,7 +1129,7 @@ impl ControllerLoop {
         let limit = if self.last_seq.is_some() {
             self.silence
         } else {
-            STARTUP_TIMEOUT_NS
+            self.attach_timeout_ns
         };
         let give_up = self.last_rx.saturating_add(limit);
         // Wait for one expected state at a time: a hybrid wait spins from
@@ -921,9 +1148,9 @@ impl ControllerLoop {
                 while self.next_expected <= now {
                     self.next_expected += self.period_ns;
                 }
-                Ok(Flow::Continue)
+                Ok(Next::Idle)
             }
-            WaitOutcome::Received(s) => self.answer(&s),
+            WaitOutcome::Received(s) => Ok(self.check(s)),
             WaitOutcome::Timeout => {
                 self.failure = Some(match self.last_seq {
                     None => ProcessError::NoPlant {
@@ -934,14 +1161,14 @@ impl ControllerLoop {
                         silent_ms: (now_ns() - self.last_rx) / 1_000_000,
                     },
                 });
-                Ok(Flow::Stop)
+                Ok(Next::Stop)
             }
             WaitOutcome::Terminated if crate::ipc::termination_requested() => {
                 self.interrupted = true;
                 // Stopping one process stops the experiment: ask the plant
                 // to end the run (it marks its next state final).
-                self.commands.publish_now(self.core.stop_request())?;
-                Ok(Flow::Stop)
+                self.request_stop()?;
+                Ok(Next::Stop)
             }
             WaitOutcome::Terminated => {
                 // The monitor stopped the wait: the plant died or left.
@@ -958,51 +1185,108 @@ impl ControllerLoop {
                         silent_ms,
                     }
                 });
-                Ok(Flow::Stop)
+                Ok(Next::Stop)
             }
         }
     }
 
-    /// A received state: checked, answered unless it is a repeat.
-    fn answer(&mut self, s: &StateMsg) -> Result<Flow, ProcessError> {
-        let t_rx = now_ns();
-        if s.handshake() != self.expected {
-            self.failure = Some(ProcessError::HandshakeMismatch {
-                experiment: self.experiment.clone(),
-                file: self.file.clone(),
-                plant: s.handshake(),
-                expected: self.expected,
-                declared_mismatch: self.declared_mismatch,
-            });
-            return Ok(Flow::Stop);
+    /// Ask the plant to end the run: the last command again, with
+    /// [`command_flags::STOP`](crate::ipc::command_flags::STOP) (never
+    /// applied; the plant marks its next state final). Real-time safe.
+    pub fn request_stop(&mut self) -> Result<(), ProcessError> {
+        let mut stop = self.last_cmd;
+        stop.flags |= crate::ipc::command_flags::STOP;
+        self.commands.publish_now(&stop)?;
+        Ok(())
+    }
+
+    /// A received state: the handshake check, repeats skipped.
+    fn check(&mut self, s: StateMsg) -> Next {
+        let received_ns = now_ns();
+        let plant = s.handshake();
+        let refusal = match (&self.expect, self.expected) {
+            _ if plant.protocol_version != PROTOCOL_VERSION => {
+                Some(ProcessError::ProtocolMismatch {
+                    experiment: self.experiment.clone(),
+                    plant: plant.protocol_version,
+                    controller: PROTOCOL_VERSION,
+                })
+            }
+            (Expect::FirstState { dof: Some(d) }, None) if plant.dof != *d => {
+                Some(ProcessError::DofMismatch {
+                    experiment: self.experiment.clone(),
+                    plant: plant.dof,
+                    controller: *d,
+                })
+            }
+            (_, None) => {
+                self.expected = Some(plant);
+                self.period_ns = plant.period_ns.max(1);
+                self.silence = silence_of(self.period_ns);
+                None
+            }
+            (_, Some(e)) if e == plant => None,
+            (expect, Some(e)) => {
+                let (file, declared_mismatch) = match expect {
+                    Expect::Experiment {
+                        file,
+                        declared_mismatch,
+                        ..
+                    } => (file.clone(), *declared_mismatch),
+                    Expect::FirstState { .. } => ("the plant's first state".into(), false),
+                };
+                Some(ProcessError::HandshakeMismatch {
+                    experiment: self.experiment.clone(),
+                    file,
+                    plant,
+                    expected: e,
+                    declared_mismatch,
+                })
+            }
+        };
+        if let Some(e) = refusal {
+            self.failure = Some(e);
+            return Next::Stop;
         }
         if self.last_seq.is_some_and(|l| s.seq <= l) {
             // A repeat of an answered state (the handshake or the final
             // re-publish): answer nothing new.
-            return Ok(if s.is_final() {
-                Flow::Stop
-            } else {
-                Flow::Continue
-            });
+            return if s.is_final() { Next::Stop } else { Next::Idle };
         }
-        let cmd = self.core.answer(s, t_rx);
-        if self.inject.is_some_and(|i| i.applies(s.seq)) {
-            cmd.tau[0] = f64::NAN;
+        Next::State {
+            state: s,
+            received_ns,
         }
+    }
+
+    /// Publish `cmd`, the answer to `state` (as returned by
+    /// [`wait`](Self::wait)); its `t_sent_ns` is set. `manipulability` goes
+    /// to the log (NaN if not computed). [`Flow::Stop`] after the final
+    /// state. Real-time safe.
+    pub fn send(
+        &mut self,
+        state: &StateMsg,
+        cmd: &mut CommandMsg,
+        manipulability: f64,
+    ) -> Result<Flow, ProcessError> {
         cmd.t_sent_ns = self.commands.publish_now(cmd)?;
-        let cmd = *cmd;
         let done = now_ns();
-        self.ins
-            .tick(s, &cmd, done, self.core.output().manipulability);
+        self.ins.tick(state, cmd, done, manipulability);
+        self.last_cmd = *cmd;
         self.ticks += 1;
-        self.last_seq = Some(s.seq);
-        self.last_rx = t_rx;
-        self.next_expected = s.t_pub_ns + self.period_ns;
-        Ok(if s.is_final() {
+        self.last_seq = Some(state.seq);
+        self.last_rx = cmd.t_state_received_ns;
+        self.next_expected = state.t_pub_ns + self.period_ns;
+        Ok(if state.is_final() {
             Flow::Stop
         } else {
             Flow::Continue
         })
+    }
+
+    /// The latency histograms so far (receive latency, compute, period).
+    pub fn histograms(&self) -> [&LatencyHistogram; 3] {
+        self.ins.histograms()
     }
 
     /// After the loop: stops the monitor, sends the RT settings, histograms
@@ -1036,6 +1320,70 @@ impl ControllerLoop {
             histograms,
             telemetry,
         })
+    }
+}
+
+/// The controller process's loop: a [`ControllerLink`] to the plant and
+/// the experiment's control law in a [`ControllerCore`].
+/// [`step`](Self::step) is one wait for a state and at most one answer
+/// (allocation-free). Every state is checked against the experiment's
+/// [`Handshake`] before it is answered.
+pub struct ControllerLoop {
+    core: ControllerCore,
+    link: ControllerLink,
+    inject: Option<NanInjection>,
+}
+
+impl ControllerLoop {
+    /// The controller of `exp`: the control law, then the link to the
+    /// plant (see [`ControllerLink::new`]; apply the real-time settings
+    /// after this). Not real-time safe.
+    pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
+        let core = ControllerCore::new(exp.build_controller()?);
+        let link = ControllerLink::new(LinkSetup::of(exp, opts))?;
+        Ok(Self {
+            core,
+            link,
+            inject: opts.inject_nan,
+        })
+    }
+
+    /// How this controller waits for states.
+    pub fn strategy(&self) -> WaitStrategy {
+        self.link.strategy()
+    }
+
+    /// Wait for states with `strategy` instead of the experiment's.
+    pub fn set_strategy(&mut self, strategy: WaitStrategy) {
+        self.link.set_strategy(strategy);
+    }
+
+    /// States answered so far.
+    pub fn ticks(&self) -> u64 {
+        self.link.ticks()
+    }
+
+    /// One wait for the next state, answered if it is new. The start-up
+    /// and silence timeouts count from the first call. Real-time safe.
+    pub fn step(&mut self) -> Result<Flow, ProcessError> {
+        match self.link.wait()? {
+            Next::State { state, received_ns } => {
+                let cmd = self.core.answer(&state, received_ns);
+                if self.inject.is_some_and(|i| i.applies(state.seq)) {
+                    cmd.tau[0] = f64::NAN;
+                }
+                let mut cmd = *cmd;
+                let m = self.core.output().manipulability;
+                self.link.send(&state, &mut cmd, m)
+            }
+            Next::Idle => Ok(Flow::Continue),
+            Next::Stop => Ok(Flow::Stop),
+        }
+    }
+
+    /// After the loop: see [`ControllerLink::finish`].
+    pub fn finish(self, rt: Option<RtReport>) -> Result<ControllerOutcome, ProcessError> {
+        self.link.finish(rt)
     }
 }
 
