@@ -1,0 +1,126 @@
+"""The message layouts of docs/PROTOCOL.md as ctypes structures.
+
+Field order, types and sizes equal the Rust `#[repr(C)]` types; iceoryx2
+compares the `type_name()`, the size and the alignment when a port attaches.
+`check_layouts()` asserts the sizes (done on import).
+"""
+
+import ctypes
+
+PROTOCOL_VERSION = 2
+MAX_DOF = 12
+COMMAND_SLOTS = 8
+
+_F64xN = ctypes.c_double * MAX_DOF
+
+
+class StateFlags:
+    SAFE_MODE = 1 << 0
+    SATURATED = 1 << 1
+    FINAL = 1 << 2
+
+
+class CommandFlags:
+    SATURATED = 1 << 0
+    SINGULAR = 1 << 1
+    NONFINITE_GUARD = 1 << 2
+    IK_FAILED = 1 << 3
+    ORIENTATION = 1 << 4
+    STOP = 1 << 5
+
+
+class Generation(ctypes.Structure):
+    _fields_ = [("epoch", ctypes.c_uint64), ("count", ctypes.c_uint64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::Generation"
+
+
+class StateMsg(ctypes.Structure):
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("t_plant", ctypes.c_double),
+        ("t_pub_ns", ctypes.c_uint64),
+        ("dof", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
+        ("q", _F64xN),
+        ("qd", _F64xN),
+        ("tau_applied", _F64xN),
+        ("period_ns", ctypes.c_uint64),
+        ("experiment_hash", ctypes.c_uint64),
+        ("model_fingerprint", ctypes.c_uint64),
+        ("protocol_version", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::StateMsg"
+
+
+class StateSlot(ctypes.Structure):
+    _fields_ = [("generation", Generation), ("msg", StateMsg)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::StateSlot"
+
+
+class CommandMsg(ctypes.Structure):
+    _fields_ = [
+        ("answers_seq", ctypes.c_uint64),
+        ("t_state_received_ns", ctypes.c_uint64),
+        ("t_sent_ns", ctypes.c_uint64),
+        ("dof", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
+        ("tau", _F64xN),
+        ("q_d", _F64xN),
+        ("qd_d", _F64xN),
+        ("x_d", ctypes.c_double * 3),
+        ("quat_d", ctypes.c_double * 4),
+        ("has_cartesian", ctypes.c_uint32),
+        ("protocol_version", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::CommandMsg"
+
+
+class CommandSlot(ctypes.Structure):
+    _fields_ = [("generation", Generation), ("msg", CommandMsg)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::CommandSlot"
+
+
+# (type, size, alignment) as in docs/PROTOCOL.md.
+LAYOUTS = [
+    (Generation, 16, 8),
+    (StateMsg, 352, 8),
+    (StateSlot, 368, 8),
+    (CommandMsg, 384, 8),
+    (CommandSlot, 400, 8),
+]
+
+
+def check_layouts():
+    for t, size, align in LAYOUTS:
+        got = (ctypes.sizeof(t), ctypes.alignment(t))
+        if got != (size, align):
+            raise AssertionError(
+                f"{t.__name__}: size/alignment {got}, the protocol says ({size}, {align})"
+            )
+
+
+def experiment_hash(name: str) -> int:
+    """FNV-1a (64 bit) of an experiment name, as in StateMsg.experiment_hash."""
+    h = 0xCBF29CE484222325
+    for b in name.encode():
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+check_layouts()

@@ -1,0 +1,485 @@
+"""The Python client of the torqueloop wire protocol (docs/PROTOCOL.md).
+
+    from torqueloop_client import Client
+    with Client.from_config("configs/planar2r_pd_gravity.toml") as client:
+        for state in client.states():
+            client.answer(tau_of(state.q, state.qd))
+
+`states()` yields each new state once (repeats skipped), with numpy views
+`q`, `qd`, `tau_applied` that stay valid until the next state. `answer()`
+writes the command answering it (`answers_seq`, `dof`, protocol version
+set). The iteration ends after the final state; it raises `Refused` for a
+plant of another protocol version, DOF or experiment, and `PlantLost` when
+the plant died, exited or fell silent. SIGINT/SIGTERM send the plant a STOP
+request and end the iteration (`client.interrupted` is then True).
+"""
+
+import ctypes
+import os
+import signal
+import threading
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Optional
+
+import iceoryx2 as iox
+import numpy as np
+
+from .messages import (
+    COMMAND_SLOTS,
+    PROTOCOL_VERSION,
+    CommandFlags,
+    CommandSlot,
+    StateFlags,
+    StateSlot,
+    experiment_hash,
+)
+
+EVENT_DATA = 1
+EVENT_PEER_LEFT = 2
+EVENT_PEER_DEAD = 3
+# A plant silent for this many periods (at least 0.5 s) is lost, as for the
+# built-in controller.
+PLANT_SILENCE_PERIODS = 200
+PLANT_SILENCE_MIN_NS = 500_000_000
+# How often a waiting client looks for a dead or departed plant.
+PLANT_CHECK_NS = 20_000_000
+
+
+def _now_ns() -> int:
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+class ClientError(Exception):
+    """Anything that ends a client's run early."""
+
+
+class Refused(ClientError):
+    """The plant runs another protocol version, DOF or experiment, or
+    another controller is attached already."""
+
+
+class PlantLost(ClientError):
+    """The plant died, exited without its final state, fell silent, or
+    never came."""
+
+
+@dataclass(frozen=True)
+class Handshake:
+    protocol_version: int
+    experiment_hash: int
+    period_ns: int
+    dof: int
+    model_fingerprint: int
+
+    @staticmethod
+    def of(msg) -> "Handshake":
+        return Handshake(
+            msg.protocol_version,
+            msg.experiment_hash,
+            msg.period_ns,
+            msg.dof,
+            msg.model_fingerprint,
+        )
+
+    def describe(self) -> str:
+        hz = 1e9 / self.period_ns if self.period_ns else 0.0
+        return (
+            f"protocol version {self.protocol_version}, experiment #{self.experiment_hash:016x}, "
+            f"{hz:g} Hz (period {self.period_ns} ns), {self.dof} DOF, "
+            f"model fingerprint {self.model_fingerprint:016x}"
+        )
+
+
+class State:
+    """The state being answered: numpy views into the client's buffer
+    (valid until the next state)."""
+
+    __slots__ = ("_msg", "q", "qd", "tau_applied")
+
+    def __init__(self, msg, dof: int):
+        self._msg = msg
+        self.q = np.ctypeslib.as_array(msg.q)[:dof]
+        self.qd = np.ctypeslib.as_array(msg.qd)[:dof]
+        self.tau_applied = np.ctypeslib.as_array(msg.tau_applied)[:dof]
+
+    @property
+    def seq(self) -> int:
+        return self._msg.seq
+
+    @property
+    def t(self) -> float:
+        return self._msg.t_plant
+
+    @property
+    def flags(self) -> int:
+        return self._msg.flags
+
+    @property
+    def in_safe_mode(self) -> bool:
+        return bool(self._msg.flags & StateFlags.SAFE_MODE)
+
+    @property
+    def is_final(self) -> bool:
+        return bool(self._msg.flags & StateFlags.FINAL)
+
+
+def experiment_of(config: str) -> dict:
+    """The parts of an experiment file a client needs: name, rate, q0,
+    the robot file and its URDF and gravity, the [controller] and
+    [trajectory] tables (paths resolved as torqueloop does: the robot
+    relative to the experiment file, the URDF relative to the robot file)."""
+    path = Path(config)
+    with open(path, "rb") as f:
+        exp = tomllib.load(f)
+    e = exp["experiment"]
+    robot = (path.parent / e["robot"]).resolve()
+    if robot.suffix == ".toml":
+        with open(robot, "rb") as f:
+            r = tomllib.load(f)["robot"]
+        urdf = (robot.parent / r["urdf"]).resolve()
+        gravity = r.get("gravity", [0.0, 0.0, -9.81])
+    else:
+        urdf, gravity = robot, [0.0, 0.0, -9.81]
+    return {
+        "path": str(path),
+        "name": e["name"],
+        "rate_hz": float(e.get("rate_hz", 1000.0)),
+        "q0": e.get("q0"),
+        "robot": str(robot),
+        "urdf": str(urdf),
+        "gravity": gravity,
+        "controller": exp.get("controller", {}),
+        "trajectory": exp.get("trajectory", {}),
+    }
+
+
+class Client:
+    """A controller attached to the plant of one experiment.
+
+    experiment: the experiment's name. dof: the controller's joints (a plant
+    with another DOF is refused). wait: "event" (block on the plant's
+    state event) or "spin" (busy-wait: lowest latency, one core).
+    core/priority: pin the process and run it at SCHED_FIFO. attach_timeout:
+    seconds to wait for the plant's first state.
+    """
+
+    def __init__(
+        self,
+        experiment: str,
+        *,
+        dof: Optional[int] = None,
+        wait: str = "event",
+        core: Optional[int] = None,
+        priority: Optional[int] = None,
+        attach_timeout: float = 10.0,
+        node_name: str = "py_client",
+        check_experiment: bool = True,
+    ):
+        if wait not in ("event", "spin"):
+            raise ValueError(f"wait = {wait!r}: 'event' or 'spin'")
+        self.experiment = experiment
+        self.dof = dof
+        self.interrupted = False
+        self.ticks = 0
+        self.handshake: Optional[Handshake] = None
+        self.realtime_warnings = []
+        self._spin = wait == "spin"
+        self._expected_hash = experiment_hash(experiment) if check_experiment else None
+        self._attach_timeout_ns = int(attach_timeout * 1e9)
+        self._stop_flag = False
+        self._done = False
+        self._pending: Optional[int] = None
+        self._received_ns = 0
+        self._old_sigterm = None
+        iox.set_log_level_from_env_or(iox.LogLevel.Error)
+        self._node = (
+            iox.NodeBuilder.new()
+            .name(iox.NodeName.new(node_name))
+            .signal_handling_mode(iox.SignalHandlingMode.Disabled)
+            .create(iox.ServiceType.Ipc)
+        )
+        self._node.try_cleanup_dead_nodes()
+        self._open(attach_timeout)
+        self._slot = StateSlot()
+        self._last_gen = (0, 0)
+        self._cmd = CommandSlot()
+        self._cmd.generation.epoch = _now_ns()
+        self._cmd.msg.protocol_version = PROTOCOL_VERSION
+        self._tau = np.ctypeslib.as_array(self._cmd.msg.tau)
+        self._q_d = np.ctypeslib.as_array(self._cmd.msg.q_d)
+        self._qd_d = np.ctypeslib.as_array(self._cmd.msg.qd_d)
+        self._state: Optional[State] = None
+        if threading.current_thread() is threading.main_thread():
+            self._old_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm)
+        if core is not None or priority is not None:
+            self._apply_realtime(core, priority)
+
+    @classmethod
+    def from_config(cls, config: str, **kw) -> "Client":
+        """The client of the experiment file `config` (its name)."""
+        return cls(experiment_of(config)["name"], **kw)
+
+    # -- attaching ---------------------------------------------------------
+
+    def _service(self, suffix: str) -> "iox.ServiceName":
+        return iox.ServiceName.new(f"torqueloop/{self.experiment}/{suffix}")
+
+    def _open(self, attach_timeout: float):
+        """Open the four services (retrying until the plant has created
+        them), the writer and an entry of the command blackboard."""
+        give_up = time.monotonic() + attach_timeout
+        last = None
+        while True:
+            try:
+                sb = self._node.service_builder
+                self._state_svc = (
+                    sb(self._service("state")).blackboard_opener(ctypes.c_uint32).open()
+                )
+                self._command_svc = (
+                    sb(self._service("command")).blackboard_opener(ctypes.c_uint32).open()
+                )
+                self._state_event = sb(self._service("state_event")).event().open()
+                self._command_event = sb(self._service("command_event")).event().open()
+                break
+            except Exception as e:  # iceoryx2 raises its own error types
+                last = e
+                if time.monotonic() > give_up:
+                    raise PlantLost(
+                        f"no plant for experiment {self.experiment!r} within {attach_timeout:g} s "
+                        f"(its services torqueloop/{self.experiment}/… do not exist: {last!r}); "
+                        f"start `torqueloop run EXP.toml --external-controller` first"
+                    ) from e
+                time.sleep(0.01)
+        self._reader = self._state_svc.reader_builder().create()
+        self._entry = self._reader.entry(ctypes.c_uint32(0), StateSlot)
+        self._writer = None
+        for attempt in range(2):
+            try:
+                self._writer = self._command_svc.writer_builder().create()
+                break
+            except Exception as e:
+                if attempt == 0:
+                    # The one writer may be a dead controller's: clean it up.
+                    self._node.try_cleanup_dead_nodes()
+                    continue
+                raise Refused(
+                    f"torqueloop/{self.experiment}/command already has a writer: another "
+                    f"controller is attached to experiment {self.experiment!r} ({e!r})"
+                ) from e
+        self._entry_mut = None
+        for key in range(COMMAND_SLOTS):
+            try:
+                self._entry_mut = self._writer.entry(ctypes.c_uint32(key), CommandSlot)
+                self.command_entry = key
+                break
+            except Exception:
+                continue  # held by a crashed controller's handle
+        if self._entry_mut is None:
+            raise Refused(
+                f"all {COMMAND_SLOTS} entries of torqueloop/{self.experiment}/command are held "
+                f"by crashed controllers: restart the plant"
+            )
+        self._listener = self._state_event.listener_builder().create()
+        self._notifier = (
+            self._command_event.notifier_builder()
+            .default_event_id(iox.EventId.new(EVENT_DATA))
+            .create()
+        )
+
+    def _apply_realtime(self, core, priority):
+        if core is not None:
+            try:
+                os.sched_setaffinity(0, {core})
+            except OSError as e:
+                self.realtime_warnings.append(f"pinning to core {core}: {e}")
+        if priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError as e:
+                self.realtime_warnings.append(f"SCHED_FIFO {priority}: {e}")
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+                self.realtime_warnings.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
+
+    def _on_sigterm(self, signum, frame):
+        self._stop_flag = True
+
+    # -- the loop ----------------------------------------------------------
+
+    def _take(self) -> bool:
+        """Copy the state entry into the buffer if it holds a new value."""
+        value = self._entry.get()
+        ctypes.memmove(ctypes.addressof(self._slot), value.data, ctypes.sizeof(StateSlot))
+        g = self._slot.generation
+        gen = (g.epoch, g.count)
+        if gen == self._last_gen or g.count == 0:
+            return False
+        self._last_gen = gen
+        return True
+
+    def _wait_new(self, deadline_ns: int) -> bool:
+        """A new state by `deadline_ns`; False when the wait ends without one
+        (timeout, or the plant's notifier left or died)."""
+        while True:
+            if self._take():
+                return True
+            now = _now_ns()
+            if now >= deadline_ns or self._stop_flag:
+                return False
+            if not self._spin:
+                for ev in self._listener.timed_wait(
+                    iox.Duration.from_nanos(min(deadline_ns - now, 10_000_000))
+                ):
+                    if ev.id.as_value in (EVENT_PEER_LEFT, EVENT_PEER_DEAD):
+                        return self._take()
+
+    def _check_plant(self, seen_state: bool):
+        """Raise PlantLost when the plant's process died or exited (its
+        writer is gone from the state service)."""
+        cleaned = self._node.try_cleanup_dead_nodes()
+        if seen_state and self._state_svc.dynamic_config.number_of_writers() == 0:
+            how = "died" if cleaned.cleanups > 0 else "exited without its final state"
+            raise PlantLost(
+                f"the plant of experiment {self.experiment!r} {how} "
+                f"(after state {self._slot.msg.seq})"
+            )
+
+    def _check_handshake(self, msg):
+        h = Handshake.of(msg)
+        exp = self.experiment
+        if h.protocol_version != PROTOCOL_VERSION:
+            raise Refused(
+                f"refusing the plant of experiment {exp!r}: it speaks torqueloop protocol "
+                f"version {h.protocol_version}, this client version {PROTOCOL_VERSION}"
+            )
+        if self.handshake is None:
+            if self.dof is not None and h.dof != self.dof:
+                raise Refused(
+                    f"refusing the plant of experiment {exp!r}: it has {h.dof} DOF, "
+                    f"this controller {self.dof}"
+                )
+            if self._expected_hash is not None and h.experiment_hash != self._expected_hash:
+                raise Refused(
+                    f"refusing the plant on torqueloop/{exp}/state: it runs experiment "
+                    f"#{h.experiment_hash:016x}, not {exp!r} (#{self._expected_hash:016x})"
+                )
+            self.handshake = h
+            self.dof = h.dof
+            self._state = State(self._slot.msg, h.dof)
+        elif h != self.handshake:
+            raise Refused(
+                f"refusing the plant of experiment {exp!r}: its handshake changed mid-run.\n"
+                f"  now:    {h.describe()}\n  before: {self.handshake.describe()}"
+            )
+
+    def states(self) -> Iterator[State]:
+        """Each new state once, until the final one (see the module doc)."""
+        last_seq = None
+        give_up = _now_ns() + self._attach_timeout_ns
+        next_check = _now_ns() + PLANT_CHECK_NS
+        try:
+            while not self._done:
+                if self._stop_flag:
+                    self._interrupt()
+                    return
+                now = _now_ns()
+                got = self._wait_new(min(give_up, next_check, now + 50_000_000))
+                if not got:
+                    now = _now_ns()
+                    if now >= next_check:
+                        next_check = now + PLANT_CHECK_NS
+                        self._check_plant(last_seq is not None or self.handshake is not None)
+                    if now >= give_up:
+                        if last_seq is None:
+                            raise PlantLost(
+                                f"no plant published a state for experiment {self.experiment!r} "
+                                f"within {self._attach_timeout_ns / 1e9:g} s"
+                            )
+                        raise PlantLost(
+                            f"the plant of experiment {self.experiment!r} went silent after "
+                            f"state {last_seq}: no state for {(now - self._received_ns) / 1e6:.0f} ms"
+                        )
+                    continue
+                msg = self._slot.msg
+                self._check_handshake(msg)
+                if last_seq is not None and msg.seq <= last_seq:
+                    if msg.flags & StateFlags.FINAL:
+                        break
+                    continue
+                self._received_ns = _now_ns()
+                self._pending = msg.seq
+                yield self._state
+                self._pending = None
+                last_seq = msg.seq
+                silence = max(self.handshake.period_ns * PLANT_SILENCE_PERIODS, PLANT_SILENCE_MIN_NS)
+                give_up = self._received_ns + silence
+                next_check = self._received_ns + max(PLANT_CHECK_NS, 2 * self.handshake.period_ns)
+                if msg.flags & StateFlags.FINAL:
+                    break
+        except KeyboardInterrupt:
+            self._interrupt()
+        finally:
+            self._done = True
+
+    def _interrupt(self):
+        self.interrupted = True
+        self.stop()
+
+    def answer(self, tau, q_d=None, qd_d=None, flags: int = 0):
+        """Answer the state being iterated with torques `tau` (and the
+        reference it tracks, for the log and the tracking statistics)."""
+        seq = self._pending
+        if seq is None:
+            raise ClientError("answer() outside states(), or twice for one state")
+        n = self.dof
+        if len(tau) != n:
+            raise ClientError(f"answer: {len(tau)} torques for {n} DOF")
+        m = self._cmd.msg
+        m.answers_seq = seq
+        m.t_state_received_ns = self._received_ns
+        m.dof = n
+        m.flags = flags
+        self._tau[:n] = tau
+        if q_d is not None:
+            self._q_d[:n] = q_d
+        if qd_d is not None:
+            self._qd_d[:n] = qd_d
+        self._publish()
+        self._pending = None
+        self.ticks += 1
+
+    def stop(self):
+        """Ask the plant to end the run (STOP): it marks its next state final."""
+        m = self._cmd.msg
+        m.flags |= CommandFlags.STOP
+        self._publish()
+        m.flags &= ~CommandFlags.STOP
+
+    def _publish(self):
+        self._cmd.generation.count += 1
+        self._cmd.msg.t_sent_ns = _now_ns()
+        self._entry_mut.update_with_copy(self._cmd)
+        self._notifier.notify()
+
+    # -- the end -----------------------------------------------------------
+
+    def close(self):
+        """Release the ports (a new controller may then attach)."""
+        if self._old_sigterm is not None:
+            signal.signal(signal.SIGTERM, self._old_sigterm)
+            self._old_sigterm = None
+        for name in ("_notifier", "_listener", "_entry_mut", "_writer", "_entry", "_reader"):
+            port = getattr(self, name, None)
+            if port is not None and hasattr(port, "delete"):
+                port.delete()
+            setattr(self, name, None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
