@@ -21,6 +21,11 @@ use crate::rt::clock::{Sleep, now_ns, sleep_until_ns_interruptible};
 /// thread does not interrupt this one's wait).
 pub const EVENT_WAIT_SLICE_NS: u64 = 10_000_000;
 
+/// The shortest event wait: iceoryx2's `timed_wait` turns anything shorter
+/// into an unbounded wait (its socket timeout has microsecond resolution,
+/// and 0 means "none").
+pub const MIN_EVENT_WAIT_NS: u64 = 1_000;
+
 /// Result of a wait.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WaitOutcome<T> {
@@ -83,7 +88,11 @@ pub(crate) fn wait_for<T>(
                 if now >= deadline_ns {
                     return WaitOutcome::Timeout;
                 }
-                let slice = (deadline_ns - now).min(EVENT_WAIT_SLICE_NS);
+                // At least 1 µs: iceoryx2 0.10 waits with SO_RCVTIMEO, in
+                // which a timeout below 1 µs becomes 0, i.e. *no* timeout —
+                // a wait woken early (a peer's "left" event) with less than
+                // 1 µs to go blocked forever (seen in tests/external_client.rs).
+                let slice = (deadline_ns - now).clamp(MIN_EVENT_WAIT_NS, EVENT_WAIT_SLICE_NS);
                 // Errors (EINTR from a signal, a transient socket error) just
                 // end this slice; the loop re-checks stop and deadline.
                 let _ = listener.timed_wait(
