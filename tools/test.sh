@@ -1,10 +1,14 @@
 #!/usr/bin/env bash
 # The project's test command (README "Tests"): builds and runs every test
-# (unit, integration, multi-process), runs each benchmark once as a test,
+# (unit, integration, multi-process; the Python client's venv first, see
+# tools/client_venv.sh), runs each benchmark once as a test,
 # then reads a freshly recorded log with the standard Python MCAP/ROS 2
 # readers (tools/mcap_counts.py, which installs them into its own venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The Python client for tests/external_client.rs (a failure here fails CI).
+TORQUELOOP_CLIENT_PYTHON="$(tools/client_venv.sh)"
+export TORQUELOOP_CLIENT_PYTHON
 cargo test --locked --all-targets
 if command -v python3 >/dev/null; then
     log="$(mktemp -d)/python-check.mcap"

@@ -15,6 +15,7 @@ request and end the iteration (`client.interrupted` is then True).
 """
 
 import ctypes
+import json
 import os
 import signal
 import threading
@@ -46,6 +47,11 @@ PLANT_SILENCE_PERIODS = 200
 PLANT_SILENCE_MIN_NS = 500_000_000
 # How often a waiting client looks for a dead or departed plant.
 PLANT_CHECK_NS = 20_000_000
+
+
+def _q(name: str) -> str:
+    """A name quoted as the Rust side quotes it ("name")."""
+    return json.dumps(name)
 
 
 def _now_ns() -> int:
@@ -163,7 +169,9 @@ class Client:
     with another DOF is refused). wait: "event" (block on the plant's
     state event) or "spin" (busy-wait: lowest latency, one core).
     core/priority: pin the process and run it at SCHED_FIFO. attach_timeout:
-    seconds to wait for the plant's first state.
+    seconds to wait for the plant's first state. protocol_version: the
+    version this client speaks (another than PROTOCOL_VERSION only to test
+    the refusals).
     """
 
     def __init__(
@@ -177,6 +185,7 @@ class Client:
         attach_timeout: float = 10.0,
         node_name: str = "py_client",
         check_experiment: bool = True,
+        protocol_version: int = PROTOCOL_VERSION,
     ):
         if wait not in ("event", "spin"):
             raise ValueError(f"wait = {wait!r}: 'event' or 'spin'")
@@ -187,6 +196,7 @@ class Client:
         self.handshake: Optional[Handshake] = None
         self.realtime_warnings = []
         self._spin = wait == "spin"
+        self.protocol_version = protocol_version
         self._expected_hash = experiment_hash(experiment) if check_experiment else None
         self._attach_timeout_ns = int(attach_timeout * 1e9)
         self._stop_flag = False
@@ -207,7 +217,7 @@ class Client:
         self._last_gen = (0, 0)
         self._cmd = CommandSlot()
         self._cmd.generation.epoch = _now_ns()
-        self._cmd.msg.protocol_version = PROTOCOL_VERSION
+        self._cmd.msg.protocol_version = protocol_version
         self._tau = np.ctypeslib.as_array(self._cmd.msg.tau)
         self._q_d = np.ctypeslib.as_array(self._cmd.msg.q_d)
         self._qd_d = np.ctypeslib.as_array(self._cmd.msg.qd_d)
@@ -248,7 +258,7 @@ class Client:
                 last = e
                 if time.monotonic() > give_up:
                     raise PlantLost(
-                        f"no plant for experiment {self.experiment!r} within {attach_timeout:g} s "
+                        f"no plant for experiment {_q(self.experiment)} within {attach_timeout:g} s "
                         f"(its services torqueloop/{self.experiment}/… do not exist: {last!r}); "
                         f"start `torqueloop run EXP.toml --external-controller` first"
                     ) from e
@@ -267,7 +277,7 @@ class Client:
                     continue
                 raise Refused(
                     f"torqueloop/{self.experiment}/command already has a writer: another "
-                    f"controller is attached to experiment {self.experiment!r} ({e!r})"
+                    f"controller is attached to experiment {_q(self.experiment)} ({e!r})"
                 ) from e
         self._entry_mut = None
         for key in range(COMMAND_SLOTS):
@@ -330,9 +340,9 @@ class Client:
             if now >= deadline_ns or self._stop_flag:
                 return False
             if not self._spin:
-                for ev in self._listener.timed_wait(
-                    iox.Duration.from_nanos(min(deadline_ns - now, 10_000_000))
-                ):
+                # At least 1 µs: iceoryx2 turns a shorter timeout into none.
+                slice_ns = max(1_000, min(deadline_ns - now, 10_000_000))
+                for ev in self._listener.timed_wait(iox.Duration.from_nanos(slice_ns)):
                     if ev.id.as_value in (EVENT_PEER_LEFT, EVENT_PEER_DEAD):
                         return self._take()
 
@@ -340,38 +350,38 @@ class Client:
         """Raise PlantLost when the plant's process died or exited (its
         writer is gone from the state service)."""
         cleaned = self._node.try_cleanup_dead_nodes()
-        if seen_state and self._state_svc.dynamic_config.number_of_writers() == 0:
+        if seen_state and self._state_svc.dynamic_config.number_of_writers == 0:
             how = "died" if cleaned.cleanups > 0 else "exited without its final state"
             raise PlantLost(
-                f"the plant of experiment {self.experiment!r} {how} "
+                f"the plant of experiment {_q(self.experiment)} {how} "
                 f"(after state {self._slot.msg.seq})"
             )
 
     def _check_handshake(self, msg):
         h = Handshake.of(msg)
         exp = self.experiment
-        if h.protocol_version != PROTOCOL_VERSION:
+        if h.protocol_version != self.protocol_version:
             raise Refused(
-                f"refusing the plant of experiment {exp!r}: it speaks torqueloop protocol "
-                f"version {h.protocol_version}, this client version {PROTOCOL_VERSION}"
+                f"refusing the plant of experiment {_q(exp)}: it speaks torqueloop protocol "
+                f"version {h.protocol_version}, this client version {self.protocol_version}"
             )
         if self.handshake is None:
             if self.dof is not None and h.dof != self.dof:
                 raise Refused(
-                    f"refusing the plant of experiment {exp!r}: it has {h.dof} DOF, "
+                    f"refusing the plant of experiment {_q(exp)}: it has {h.dof} DOF, "
                     f"this controller {self.dof}"
                 )
             if self._expected_hash is not None and h.experiment_hash != self._expected_hash:
                 raise Refused(
                     f"refusing the plant on torqueloop/{exp}/state: it runs experiment "
-                    f"#{h.experiment_hash:016x}, not {exp!r} (#{self._expected_hash:016x})"
+                    f"#{h.experiment_hash:016x}, not {_q(exp)} (#{self._expected_hash:016x})"
                 )
             self.handshake = h
             self.dof = h.dof
             self._state = State(self._slot.msg, h.dof)
         elif h != self.handshake:
             raise Refused(
-                f"refusing the plant of experiment {exp!r}: its handshake changed mid-run.\n"
+                f"refusing the plant of experiment {_q(exp)}: its handshake changed mid-run.\n"
                 f"  now:    {h.describe()}\n  before: {self.handshake.describe()}"
             )
 
@@ -395,11 +405,11 @@ class Client:
                     if now >= give_up:
                         if last_seq is None:
                             raise PlantLost(
-                                f"no plant published a state for experiment {self.experiment!r} "
+                                f"no plant published a state for experiment {_q(self.experiment)} "
                                 f"within {self._attach_timeout_ns / 1e9:g} s"
                             )
                         raise PlantLost(
-                            f"the plant of experiment {self.experiment!r} went silent after "
+                            f"the plant of experiment {_q(self.experiment)} went silent after "
                             f"state {last_seq}: no state for {(now - self._received_ns) / 1e6:.0f} ms"
                         )
                     continue
