@@ -12,7 +12,7 @@ tau = Kp (q_d - q) - Kd qd + g(q), with the gains of the experiment's
 goal of its [trajectory.joint] type = "hold". g(q) is Pinocchio's
 computeGeneralizedGravity on the experiment's own URDF, with the robot file's
 gravity vector. Options: --spin (busy-wait for states), --core/--priority
-(pin + SCHED_FIFO), --timing FILE (per-tick compute times as JSON).
+(pin + SCHED_FIFO), --timing FILE (per-tick compute and answer times as JSON).
 """
 
 import argparse
@@ -77,8 +77,9 @@ def main():
                 q, qd = state.q, state.qd
                 g = pin.computeGeneralizedGravity(model, data, q)
                 tau = kp * (q_d - q) + kd * (qd_d - qd) + g
+                t1 = time.perf_counter_ns()
                 client.answer(tau, q_d, qd_d)
-                compute_ns.append(time.perf_counter_ns() - t0)
+                compute_ns.append((t1 - t0, time.perf_counter_ns() - t1))
             print(
                 f"pd_gravity.py: {client.ticks} commands"
                 + (", interrupted" if client.interrupted else "")
@@ -91,15 +92,14 @@ def main():
         return 4
     if compute_ns:
         c = np.asarray(compute_ns) / 1e3
-        stats = {
-            "ticks": len(c),
-            "compute_us_p50": float(np.percentile(c, 50)),
-            "compute_us_p99": float(np.percentile(c, 99)),
-            "compute_us_max": float(c.max()),
-        }
+        stats = {"ticks": len(c)}
+        for k, what in enumerate(("compute", "answer")):
+            stats[f"{what}_us_p50"] = float(np.percentile(c[:, k], 50))
+            stats[f"{what}_us_p99"] = float(np.percentile(c[:, k], 99))
         print(
-            "pd_gravity.py: compute (gravity + law + answer) p50 "
-            f"{stats['compute_us_p50']:.1f} µs, p99 {stats['compute_us_p99']:.1f} µs"
+            "pd_gravity.py: compute (Pinocchio gravity + law) p50 "
+            f"{stats['compute_us_p50']:.1f} µs, p99 {stats['compute_us_p99']:.1f} µs; "
+            f"answer p50 {stats['answer_us_p50']:.1f} µs"
         )
         if args.timing:
             with open(args.timing, "w") as f:
