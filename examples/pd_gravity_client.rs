@@ -9,7 +9,7 @@
 //! τ = Kp (q_d − q) − Kd q̇ + g(q), with the gains and the joint goal of the
 //! experiment's `[controller]` and `[trajectory.joint] type = "hold"`, and
 //! g(q) from the library's RNEA on the experiment's own controller model.
-//! Options: `--rate HZ` / `--clock MODE` as given to the plant, `--spin`
+//! Options: `--rate HZ` / `--clock MODE` / `--duration S` as given to the plant, `--spin`
 //! (busy-wait for states), `--rt CORE,PRIORITY` (pin + SCHED_FIFO).
 
 use std::process::ExitCode;
@@ -48,6 +48,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         match a.as_str() {
             "--config" => config = Some(value()?),
             "--rate" => over.rate_hz = Some(value()?.parse()?),
+            "--duration" => over.duration = Some(value()?.parse()?),
             "--clock" => {
                 over.clock = Some(match value()?.as_str() {
                     "lockstep" => ClockMode::Lockstep,
@@ -98,7 +99,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut tau = vec![0.0; n];
 
     // The loop: no allocation from here on.
-    while let Some(tick) = client.next()? {
+    while let Some(tick) = client.next_tick()? {
         let (q, qd) = (tick.q(), tick.qd());
         gravity(&model, &mut data, q);
         for i in 0..n {

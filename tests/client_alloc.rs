@@ -22,7 +22,7 @@ static GLOBAL: counting_alloc::Counting = counting_alloc::Counting;
 
 /// One answer: the PD + gravity law of examples/pd_gravity_client.rs.
 fn answer(client: &mut Client, model: &torqueloop::model::Model, data: &mut Data, tau: &mut [f64]) {
-    let tick = client.next().expect("next").expect("a state");
+    let tick = client.next_tick().expect("next").expect("a state");
     let (q, qd) = (tick.q(), tick.qd());
     gravity(model, data, q);
     for i in 0..q.len() {

@@ -10,7 +10,7 @@
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let mut client = Client::connect(ClientOptions::config("configs/planar2r_pd_gravity.toml"))?;
 //! let mut tau = vec![0.0; client.dof()];
-//! while let Some(tick) = client.next()? {
+//! while let Some(tick) = client.next_tick()? {
 //!     for (t, (q, qd)) in tau.iter_mut().zip(tick.q().iter().zip(tick.qd())) {
 //!         *t = -10.0 * q - 1.0 * qd;
 //!     }
@@ -31,7 +31,7 @@
 //! the plant), the final state, the latency histograms and the command
 //! records for the recorder's log.
 //!
-//! [`Client::next`] and [`Tick::answer`] allocate nothing, lock nothing and
+//! [`Client::next_tick`] and [`Tick::answer`] allocate nothing, lock nothing and
 //! make no syscall but the clock and the IPC (`tests/client_alloc.rs`).
 //! A second client for an experiment that has one is refused at
 //! [`Client::connect`] (the command service has one writer).
@@ -203,7 +203,7 @@ impl core::fmt::Debug for Client {
 
 impl Client {
     /// Attach to the plant's services (they need not exist yet: the first
-    /// [`next`](Self::next) waits for the plant, up to the attach timeout).
+    /// [`next_tick`](Self::next_tick) waits for the plant, up to the attach timeout).
     /// Refused while another controller is attached
     /// ([`IpcError::WriterExists`](crate::ipc::IpcError::WriterExists)).
     /// Not real-time safe.
@@ -310,7 +310,7 @@ impl Client {
     /// this client (the final state was answered, SIGINT/SIGTERM, or the
     /// plant was refused, died, left or fell silent: [`finish`](Self::finish)
     /// tells which). Real-time safe.
-    pub fn next(&mut self) -> Result<Option<Tick<'_>>, ClientError> {
+    pub fn next_tick(&mut self) -> Result<Option<Tick<'_>>, ClientError> {
         while !self.done {
             match self.link.wait()? {
                 Next::State { state, received_ns } => {
@@ -331,7 +331,7 @@ impl Client {
     }
 
     /// Ask the plant to end the run (it marks its next state final, which
-    /// [`next`](Self::next) still returns). Real-time safe.
+    /// [`next_tick`](Self::next_tick) still returns). Real-time safe.
     pub fn stop(&mut self) -> Result<(), ClientError> {
         Ok(self.link.request_stop()?)
     }

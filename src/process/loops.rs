@@ -978,6 +978,8 @@ impl LinkSetup {
 
 /// What one [`ControllerLink::wait`] came to.
 #[derive(Debug, Clone, Copy)]
+// The state by value, not boxed: boxing would allocate every tick.
+#[allow(clippy::large_enum_variant)]
 pub enum Next {
     /// A new state that passed the handshake check: answer it with
     /// [`ControllerLink::send`]. `received_ns`: when it was taken.
