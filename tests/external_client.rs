@@ -458,3 +458,57 @@ fn a_second_client_is_refused_and_a_killed_one_is_replaced() {
     assert_eq!(s["safe_mode_reasons"]["controller_dead"], 1, "{s}");
     assert_eq!(s["ended_in_safe_mode"], false, "{s}");
 }
+
+#[test]
+fn a_clients_nan_out_of_range_and_stale_answers_are_rejected_or_missed() {
+    let _g = serial();
+    let dir = scratch_dir("ext-bad");
+    let (cfg, name) = experiment_copy(&dir, CONFIG, "bad", NO_WATCHDOG);
+    let run = spawn(&mut run_cmd(
+        &cfg,
+        &dir,
+        &[
+            "--external-controller",
+            "--clock",
+            "realtime",
+            "--no-record",
+            "--json-dir",
+            dir.join("json").to_str().unwrap(),
+        ],
+    ));
+    // PD on the hold goal, with 3 NaN answers, 2 far out of range (the
+    // effort limit is 100 N m) and 10 stale ones (answering the state
+    // before) along the way.
+    let script = format!(
+        "import math\nfrom torqueloop_client import Client\n\
+         c = Client({name:?}, dof=2, core=1)\n\
+         for s in c.states():\n\
+         \x20   tau = [100.0 * (0.5 - s.q[i]) - 7.0 * s.qd[i] for i in range(2)]\n\
+         \x20   k = s.seq\n\
+         \x20   if 300 <= k < 303: tau[0] = math.nan\n\
+         \x20   if 600 <= k < 602: tau[1] = 1e4\n\
+         \x20   if 900 <= k < 910: c._pending = k - 1\n\
+         \x20   c.answer(tau)\n\
+         print('answered', c.ticks)\n"
+    );
+    let c = spawn(Command::new(python()).arg("-c").arg(&script));
+    let co = finish(c, Duration::from_secs(60), "the faulty client");
+    let ro = finish(run, Duration::from_secs(60), "run");
+    assert!(co.status.success(), "client: {}", text(&co));
+    let s = &plant_json(&dir)["summary"];
+    // Rejected, each entering safe mode (the reasons name them) …
+    assert!(s["non_finite_commands"].as_u64() >= Some(1), "{s}");
+    assert!(s["out_of_range_commands"].as_u64() >= Some(1), "{s}");
+    assert!(
+        s["safe_mode_reasons"]["non_finite"].as_u64() >= Some(1),
+        "{s}"
+    );
+    assert!(
+        s["safe_mode_reasons"]["out_of_range"].as_u64() >= Some(1),
+        "{s}"
+    );
+    // … stale answers are missed, and control resumed by the end.
+    assert!(s["missed_commands"].as_u64() >= Some(10), "{s}");
+    assert_eq!(s["ended_in_safe_mode"], false, "{s}");
+    assert!(ro.status.success(), "run: {}", text(&ro));
+}
