@@ -78,7 +78,11 @@ def main():
                 g = pin.computeGeneralizedGravity(model, data, q)
                 tau = kp * (q_d - q) + kd * (qd_d - qd) + g
                 t1 = time.perf_counter_ns()
-                client.answer(tau, q_d, qd_d)
+                # The reference is constant: given with the first answer only.
+                if client.ticks == 0:
+                    client.answer(tau, q_d, qd_d)
+                else:
+                    client.answer(tau)
                 compute_ns.append((t1 - t0, time.perf_counter_ns() - t1))
             print(
                 f"pd_gravity.py: {client.ticks} commands"

@@ -47,6 +47,9 @@ PLANT_SILENCE_PERIODS = 200
 PLANT_SILENCE_MIN_NS = 500_000_000
 # How often a waiting client looks for a dead or departed plant.
 PLANT_CHECK_NS = 20_000_000
+_STATE_SLOT_SIZE = ctypes.sizeof(StateSlot)
+_COMMAND_SLOT_SIZE = ctypes.sizeof(CommandSlot)
+_COMMAND_SLOT_ALIGN = ctypes.alignment(CommandSlot)
 
 
 def _q(name: str) -> str:
@@ -214,8 +217,10 @@ class Client:
         self._node.try_cleanup_dead_nodes()
         self._open(attach_timeout)
         self._slot = StateSlot()
+        self._slot_addr = ctypes.addressof(self._slot)
         self._last_gen = (0, 0)
         self._cmd = CommandSlot()
+        self._cmd_ref = ctypes.byref(self._cmd)
         self._cmd.generation.epoch = _now_ns()
         self._cmd.msg.protocol_version = protocol_version
         self._tau = np.ctypeslib.as_array(self._cmd.msg.tau)
@@ -265,6 +270,11 @@ class Client:
                 time.sleep(0.01)
         self._reader = self._state_svc.reader_builder().create()
         self._entry = self._reader.entry(ctypes.c_uint32(0), StateSlot)
+        # The bindings' own low-level calls behind EntryHandle.get() and
+        # EntryHandleMut.update_with_copy() (iceoryx2 0.10, pinned): a copy
+        # straight from/to shared memory, without the per-call bytes object
+        # and checks (half the cost of a tick's IPC in Python).
+        self._entry_get = getattr(self._entry, "__get")
         self._writer = None
         for attempt in range(2):
             try:
@@ -287,6 +297,9 @@ class Client:
                 break
             except Exception:
                 continue  # held by a crashed controller's handle
+        if self._entry_mut is not None:
+            self._entry_data_ptr = getattr(self._entry_mut, "__get_data_ptr")
+            self._entry_update = getattr(self._entry_mut, "__update_data_ptr")
         if self._entry_mut is None:
             raise Refused(
                 f"all {COMMAND_SLOTS} entries of torqueloop/{self.experiment}/command are held "
@@ -321,8 +334,8 @@ class Client:
 
     def _take(self) -> bool:
         """Copy the state entry into the buffer if it holds a new value."""
-        value = self._entry.get()
-        ctypes.memmove(ctypes.addressof(self._slot), value.data, ctypes.sizeof(StateSlot))
+        ptr, _ = self._entry_get()
+        ctypes.memmove(self._slot_addr, ptr, _STATE_SLOT_SIZE)
         g = self._slot.generation
         gen = (g.epoch, g.count)
         if gen == self._last_gen or g.count == 0:
@@ -440,7 +453,9 @@ class Client:
 
     def answer(self, tau, q_d=None, qd_d=None, flags: int = 0):
         """Answer the state being iterated with torques `tau` (and the
-        reference it tracks, for the log and the tracking statistics)."""
+        reference it tracks, for the log and the tracking statistics; a
+        reference once given is kept until given again, so a constant one
+        needs passing once)."""
         seq = self._pending
         if seq is None:
             raise ClientError("answer() outside states(), or twice for one state")
@@ -471,7 +486,9 @@ class Client:
     def _publish(self):
         self._cmd.generation.count += 1
         self._cmd.msg.t_sent_ns = _now_ns()
-        self._entry_mut.update_with_copy(self._cmd)
+        cell = self._entry_data_ptr(_COMMAND_SLOT_SIZE, _COMMAND_SLOT_ALIGN)
+        ctypes.memmove(cell, self._cmd_ref, _COMMAND_SLOT_SIZE)
+        self._entry_update()
         self._notifier.notify()
 
     # -- the end -----------------------------------------------------------
