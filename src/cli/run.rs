@@ -514,9 +514,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     let log = (!args.no_record).then(|| log_path(&exp));
     println!(
-        "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}, log {}",
+        "run: experiment {:?} ({}, {} Hz, {} s, {:?} clock), robot {}, log {}",
         exp.name,
-        exp.controller.law(),
+        if args.external_controller {
+            "external controller".to_string()
+        } else {
+            format!("{} law", exp.controller.law())
+        },
         exp.rate_hz,
         exp.duration,
         exp.clock,
