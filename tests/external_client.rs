@@ -512,3 +512,40 @@ fn a_clients_nan_out_of_range_and_stale_answers_are_rejected_or_missed() {
     assert_eq!(s["ended_in_safe_mode"], false, "{s}");
     assert!(ro.status.success(), "run: {}", text(&ro));
 }
+
+#[test]
+fn the_python_layouts_equal_the_protocol_doc() {
+    // docs/PROTOCOL.md is checked against the Rust types
+    // (src/ipc/protocol_doc.rs); this checks the Python ctypes against it.
+    let check = |doc: &Path| {
+        let o = Command::new(python())
+            .arg("-c")
+            .arg(
+                "import sys\nfrom torqueloop_client.messages import check_against_protocol_doc\n\
+                 for e in check_against_protocol_doc(sys.argv[1]): print(e)\n",
+            )
+            .arg(doc)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let doc = common::repo_path("docs/PROTOCOL.md");
+    assert_eq!(
+        check(&doc),
+        "",
+        "the Python layouts differ from docs/PROTOCOL.md"
+    );
+    // It notices a difference (a field moved in the document).
+    let dir = scratch_dir("ext-layout");
+    let text = std::fs::read_to_string(&doc).unwrap();
+    let row = "| reserved | u32 | 348 | 4 |";
+    assert!(text.contains(row));
+    let moved = dir.join("PROTOCOL.md");
+    std::fs::write(&moved, text.replace(row, "| reserved | u32 | 352 | 4 |")).unwrap();
+    let out = check(&moved);
+    assert!(
+        out.contains("StateMsg field 13 is ('reserved', 'u32', 348, 4)"),
+        "{out}"
+    );
+}

@@ -124,3 +124,74 @@ def experiment_hash(name: str) -> int:
 
 
 check_layouts()
+
+
+def _doc_tables(text):
+    """The `<!-- layout RUST TYPE_NAME -->` tables of docs/PROTOCOL.md:
+    {rust name: (type name, [(line, [cells])])}."""
+    lines = text.splitlines()
+    out, i = {}, 0
+    while i < len(lines):
+        line = lines[i].strip()
+        if line.startswith("<!-- layout ") and line.endswith("-->"):
+            parts = line[len("<!-- layout "):-3].split()
+            rust, type_name = parts[0], parts[1] if len(parts) > 1 else ""
+            j, size_line = i + 1, None
+            while j < len(lines) and not lines[j].lstrip().startswith("|"):
+                if lines[j].startswith("Size "):
+                    size_line = lines[j].strip()
+                j += 1
+            rows, k = [], 0
+            while j < len(lines) and lines[j].lstrip().startswith("|"):
+                if k >= 2:
+                    rows.append((j + 1, [c.strip() for c in lines[j].strip().strip("|").split("|")]))
+                k += 1
+                j += 1
+            out[rust] = (type_name, rows, size_line)
+            i = j
+        else:
+            i += 1
+    return out
+
+
+def _ctype_name(t):
+    """A ctypes field type written as the document (Rust) writes it."""
+    names = {ctypes.c_uint64: "u64", ctypes.c_uint32: "u32", ctypes.c_double: "f64"}
+    if t in names:
+        return names[t]
+    if issubclass(t, ctypes.Array):
+        return f"[{_ctype_name(t._type_)}; {t._length_}]"
+    return t.__name__
+
+
+def check_against_protocol_doc(path):
+    """Every difference between these ctypes layouts and the layout tables
+    of docs/PROTOCOL.md (which tests check against the Rust types), naming
+    the structure and field to change in this file. Empty when they agree."""
+    with open(path) as f:
+        tables = _doc_tables(f.read())
+    errors = []
+    for t, size, align in LAYOUTS:
+        name = t.__name__
+        if name not in tables:
+            errors.append(f"{path}: no layout table for {name}")
+            continue
+        type_name, rows, size_line = tables[name]
+        if size_line != f"Size {size} bytes, alignment {align}.":
+            errors.append(f"LAYOUTS says {name} has size {size}, alignment {align}; "
+                          f"{path} says {size_line!r}")
+        if t.type_name() != type_name:
+            errors.append(f"{name}.type_name() is {t.type_name()!r}, {path} says {type_name!r}")
+        fields = [(f[0], _ctype_name(f[1]), getattr(t, f[0]).offset, getattr(t, f[0]).size)
+                  for f in t._fields_]
+        want = [(r[0], r[1], int(r[2]), int(r[3])) for _, r in rows]
+        for i in range(max(len(fields), len(want))):
+            got = fields[i] if i < len(fields) else None
+            doc = want[i] if i < len(want) else None
+            if got != doc:
+                errors.append(
+                    f"python/torqueloop_client/messages.py: {name} field {i + 1} is {got}, "
+                    f"{path} line {rows[i][0] if i < len(rows) else '?'} says {doc}: "
+                    f"change {name}._fields_ (and LAYOUTS, PROTOCOL_VERSION) to match"
+                )
+    return errors
