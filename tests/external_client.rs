@@ -242,6 +242,21 @@ fn python_client_runs_2_s_realtime_at_1_khz_with_a_complete_log() {
     // arrive in time.
     assert!(missed < 1000, "{missed} of 2000 commands missed");
     assert_eq!(trajectory(&log).len(), 2001, "every state is in the log");
+    // Every answer of the client is in it too (its command log).
+    let answered: u64 = String::from_utf8_lossy(&co.stdout)
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("pd_gravity.py: ")?
+                .strip_suffix(" commands")?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no command count: {}", text(&co)));
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("json/recorder.json")).unwrap())
+            .unwrap();
+    assert_eq!(rec["controller"]["records"], answered, "{rec}");
+    assert_eq!(rec["controller"]["dropped"], 0, "{rec}");
 }
 
 #[test]

@@ -96,6 +96,46 @@ class CommandSlot(ctypes.Structure):
         return "torqueloop::CommandSlot"
 
 
+LOG_BATCH = 64
+
+
+class ControllerRecord(ctypes.Structure):
+    """One answer as the recorder logs it (`ipc::telemetry::ControllerRecord`;
+    not part of the wire protocol proper: PROTOCOL.md §6)."""
+
+    _fields_ = [
+        ("log_seq", ctypes.c_uint64),
+        ("cmd", CommandMsg),
+        ("t_state_pub_ns", ctypes.c_uint64),
+        ("t_done_ns", ctypes.c_uint64),
+        ("manipulability", ctypes.c_double),
+        ("state_flags", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::ControllerRecord"
+
+
+class ControllerBatch(ctypes.Structure):
+    """Up to LOG_BATCH records, as published on torqueloop/<exp>/log/controller."""
+
+    _fields_ = [
+        ("epoch", ctypes.c_uint64),
+        ("count", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("records", ControllerRecord * LOG_BATCH),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::ControllerBatch"
+
+
+assert ctypes.sizeof(ControllerRecord) == 424
+assert ctypes.sizeof(ControllerBatch) == 16 + 424 * LOG_BATCH
+
 # (type, size, alignment) as in docs/PROTOCOL.md.
 LAYOUTS = [
     (Generation, 16, 8),

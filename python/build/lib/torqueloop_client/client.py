@@ -18,6 +18,7 @@ import ctypes
 import json
 import os
 import signal
+import struct
 import threading
 import time
 import tomllib
@@ -30,6 +31,8 @@ import numpy as np
 
 from .messages import (
     COMMAND_SLOTS,
+    LOG_BATCH,
+    ControllerBatch,
     PROTOCOL_VERSION,
     CommandFlags,
     CommandSlot,
@@ -45,6 +48,15 @@ EVENT_PEER_DEAD = 3
 # built-in controller.
 PLANT_SILENCE_PERIODS = 200
 PLANT_SILENCE_MIN_NS = 500_000_000
+_BATCH_HEADER = ControllerBatch.records.offset
+_RECORD_SIZE = 424  # ctypes.sizeof(ControllerRecord), asserted in messages.py
+_RECORD_CMD = 8
+# log_seq; then after the command: t_state_pub_ns, t_done_ns, manipulability,
+# state_flags, reserved (ControllerRecord, little-endian like the machine).
+_RECORD_HEAD = struct.Struct("<Q")
+_RECORD_TAIL = struct.Struct("<QQdII")
+_NAN = float("nan")
+_COMMAND_MSG_SIZE = 384
 # How often a waiting client looks for a dead or departed plant.
 PLANT_CHECK_NS = 20_000_000
 _STATE_SLOT_SIZE = ctypes.sizeof(StateSlot)
@@ -172,7 +184,8 @@ class Client:
     with another DOF is refused). wait: "event" (block on the plant's
     state event) or "spin" (busy-wait: lowest latency, one core).
     core/priority: pin the process and run it at SCHED_FIFO. attach_timeout:
-    seconds to wait for the plant's first state. protocol_version: the
+    seconds to wait for the plant's first state. log: send every answer to
+    the recorder (if one runs), as the built-in controller does. protocol_version: the
     version this client speaks (another than PROTOCOL_VERSION only to test
     the refusals).
     """
@@ -188,6 +201,7 @@ class Client:
         attach_timeout: float = 10.0,
         node_name: str = "py_client",
         check_experiment: bool = True,
+        log: bool = True,
         protocol_version: int = PROTOCOL_VERSION,
     ):
         if wait not in ("event", "spin"):
@@ -227,6 +241,13 @@ class Client:
         self._q_d = np.ctypeslib.as_array(self._cmd.msg.q_d)
         self._qd_d = np.ctypeslib.as_array(self._cmd.msg.qd_d)
         self._state: Optional[State] = None
+        self._log_pub = self._open_log() if log else None
+        self._batch = ControllerBatch()
+        self._batch.epoch = _now_ns()
+        self._batch_addr = ctypes.addressof(self._batch)
+        self._batch_view = memoryview(self._batch).cast("B")
+        self._cmd_msg_addr = ctypes.addressof(self._cmd.msg)
+        self._log_seq = 0
         if threading.current_thread() is threading.main_thread():
             self._old_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm)
         if core is not None or priority is not None:
@@ -311,6 +332,48 @@ class Client:
             .default_event_id(iox.EventId.new(EVENT_DATA))
             .create()
         )
+
+    def _open_log(self):
+        """The recorder's controller log service (it creates it when it
+        starts, before the plant), or None without a recorder."""
+        try:
+            svc = (
+                self._node.service_builder(self._service("log/controller"))
+                .publish_subscribe(ControllerBatch)
+                .open()
+            )
+            self._log_svc = svc
+            return svc.publisher_builder().create()
+        except Exception:
+            return None
+
+    def _log(self, now_ns: int):
+        """Append the command just sent to the log batch; publish a full one.
+        After the answer is out, so it costs no round-trip time."""
+        b = self._batch
+        i = b.count
+        off = _BATCH_HEADER + i * _RECORD_SIZE
+        ctypes.memmove(
+            self._batch_addr + off + _RECORD_CMD, self._cmd_msg_addr, _COMMAND_MSG_SIZE
+        )
+        m = self._slot.msg
+        _RECORD_HEAD.pack_into(self._batch_view, off, self._log_seq)
+        _RECORD_TAIL.pack_into(
+            self._batch_view, off + _RECORD_CMD + _COMMAND_MSG_SIZE,
+            m.t_pub_ns, now_ns, _NAN, m.flags, 0,
+        )
+        b.count = i + 1
+        self._log_seq += 1
+        if b.count == LOG_BATCH:
+            self._flush_log()
+
+    def _flush_log(self):
+        if self._log_pub is not None and self._batch.count > 0:
+            try:
+                self._log_pub.send_copy(self._batch)
+            except Exception:
+                pass  # the recorder counts the gap
+            self._batch.count = 0
 
     def _apply_realtime(self, core, priority):
         if core is not None:
@@ -446,6 +509,7 @@ class Client:
             self._interrupt()
         finally:
             self._done = True
+            self._flush_log()
 
     def _interrupt(self):
         self.interrupted = True
@@ -475,6 +539,8 @@ class Client:
         self._publish()
         self._pending = None
         self.ticks += 1
+        if self._log_pub is not None:
+            self._log(_now_ns())
 
     def stop(self):
         """Ask the plant to end the run (STOP): it marks its next state final."""
@@ -498,7 +564,8 @@ class Client:
         if self._old_sigterm is not None:
             signal.signal(signal.SIGTERM, self._old_sigterm)
             self._old_sigterm = None
-        for name in ("_notifier", "_listener", "_entry_mut", "_writer", "_entry", "_reader"):
+        self._flush_log()
+        for name in ("_log_pub", "_notifier", "_listener", "_entry_mut", "_writer", "_entry", "_reader"):
             port = getattr(self, name, None)
             if port is not None and hasattr(port, "delete"):
                 port.delete()

@@ -96,6 +96,46 @@ class CommandSlot(ctypes.Structure):
         return "torqueloop::CommandSlot"
 
 
+LOG_BATCH = 64
+
+
+class ControllerRecord(ctypes.Structure):
+    """One answer as the recorder logs it (`ipc::telemetry::ControllerRecord`;
+    not part of the wire protocol proper: PROTOCOL.md §6)."""
+
+    _fields_ = [
+        ("log_seq", ctypes.c_uint64),
+        ("cmd", CommandMsg),
+        ("t_state_pub_ns", ctypes.c_uint64),
+        ("t_done_ns", ctypes.c_uint64),
+        ("manipulability", ctypes.c_double),
+        ("state_flags", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::ControllerRecord"
+
+
+class ControllerBatch(ctypes.Structure):
+    """Up to LOG_BATCH records, as published on torqueloop/<exp>/log/controller."""
+
+    _fields_ = [
+        ("epoch", ctypes.c_uint64),
+        ("count", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("records", ControllerRecord * LOG_BATCH),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "torqueloop::ControllerBatch"
+
+
+assert ctypes.sizeof(ControllerRecord) == 424
+assert ctypes.sizeof(ControllerBatch) == 16 + 424 * LOG_BATCH
+
 # (type, size, alignment) as in docs/PROTOCOL.md.
 LAYOUTS = [
     (Generation, 16, 8),
@@ -136,8 +176,10 @@ def _doc_tables(text):
         if line.startswith("<!-- layout ") and line.endswith("-->"):
             parts = line[len("<!-- layout "):-3].split()
             rust, type_name = parts[0], parts[1] if len(parts) > 1 else ""
-            j = i + 1
+            j, size_line = i + 1, None
             while j < len(lines) and not lines[j].lstrip().startswith("|"):
+                if lines[j].startswith("Size "):
+                    size_line = lines[j].strip()
                 j += 1
             rows, k = [], 0
             while j < len(lines) and lines[j].lstrip().startswith("|"):
@@ -145,7 +187,7 @@ def _doc_tables(text):
                     rows.append((j + 1, [c.strip() for c in lines[j].strip().strip("|").split("|")]))
                 k += 1
                 j += 1
-            out[rust] = (type_name, rows)
+            out[rust] = (type_name, rows, size_line)
             i = j
         else:
             i += 1
@@ -169,12 +211,15 @@ def check_against_protocol_doc(path):
     with open(path) as f:
         tables = _doc_tables(f.read())
     errors = []
-    for t, _, _ in LAYOUTS:
+    for t, size, align in LAYOUTS:
         name = t.__name__
         if name not in tables:
             errors.append(f"{path}: no layout table for {name}")
             continue
-        type_name, rows = tables[name]
+        type_name, rows, size_line = tables[name]
+        if size_line != f"Size {size} bytes, alignment {align}.":
+            errors.append(f"LAYOUTS says {name} has size {size}, alignment {align}; "
+                          f"{path} says {size_line!r}")
         if t.type_name() != type_name:
             errors.append(f"{name}.type_name() is {t.type_name()!r}, {path} says {type_name!r}")
         fields = [(f[0], _ctype_name(f[1]), getattr(t, f[0]).offset, getattr(t, f[0]).size)
