@@ -24,6 +24,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
 use common::{NO_WATCHDOG, StateProbe, experiment_copy, in_safe_mode, scratch_dir, serial};
+use torqueloop::ipc::PROTOCOL_VERSION;
 use torqueloop::log::ros;
 
 const EXE: &str = env!("CARGO_BIN_EXE_torqueloop");
@@ -341,7 +342,7 @@ fn a_client_with_the_wrong_dof_or_experiment_file_is_refused_naming_both_sides()
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("it differs in rate")
-            && err.contains("plant:      protocol version 2")
+            && err.contains(&format!("plant:      protocol version {PROTOCOL_VERSION}"))
             && err.contains("1000 Hz")
             && err.contains("500 Hz"),
         "{}",
@@ -372,8 +373,8 @@ fn the_plant_refuses_a_client_of_another_protocol_version_naming_both() {
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
         String::from_utf8_lossy(&o.stderr).contains(&format!(
-            "refusing the plant of experiment {name:?}: it speaks torqueloop protocol version 2, \
-             this client version 1"
+            "refusing the plant of experiment {name:?}: it speaks torqueloop protocol version \
+             {PROTOCOL_VERSION}, this client version 1"
         )),
         "{}",
         text(&o)
@@ -395,11 +396,11 @@ fn the_plant_refuses_a_client_of_another_protocol_version_naming_both() {
     assert_eq!(po.status.code(), Some(3), "{}", text(&po));
     let err = String::from_utf8_lossy(&po.stderr);
     assert!(
-        err.contains(
-            "refusing the controller that answered for experiment \"f"
-        ) && err.contains(
-            "the controller speaks torqueloop protocol version 1, the plant version 2; waiting for another"
-        ),
+        err.contains("refusing the controller that answered for experiment \"f")
+            && err.contains(&format!(
+                "the controller speaks torqueloop protocol version 1, the plant version \
+             {PROTOCOL_VERSION}; waiting for another"
+            )),
         "{}",
         text(&po)
     );
@@ -550,6 +551,19 @@ fn the_python_layouts_equal_the_protocol_doc() {
         check(&doc),
         "",
         "the Python layouts differ from docs/PROTOCOL.md"
+    );
+    // And it speaks the Rust side's protocol version.
+    let o = Command::new(python())
+        .args([
+            "-c",
+            "import torqueloop_client as t; print(t.PROTOCOL_VERSION)",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout).trim(),
+        PROTOCOL_VERSION.to_string(),
+        "PROTOCOL_VERSION of python/torqueloop_client/messages.py and src/ipc/messages.rs"
     );
     // It notices a difference (a field moved in the document).
     let dir = scratch_dir("ext-layout");
