@@ -180,6 +180,9 @@ pub struct Adaptive {
     lower: DVector<f64>,
     upper: DVector<f64>,
     estimate: DVector<f64>,
+    /// `â_k`: the estimate the last torque used (before that tick's
+    /// adaptation step).
+    applied: DVector<f64>,
     initial: DVector<f64>,
     names: Vec<String>,
     qd_r: DVector<f64>,
@@ -257,6 +260,7 @@ impl Adaptive {
             lower,
             upper,
             estimate: initial.clone(),
+            applied: initial.clone(),
             initial,
             names,
             qd_r: DVector::zeros(n),
@@ -297,16 +301,25 @@ impl Adaptive {
         self.gamma.as_slice()
     }
 
-    /// The sliding variable `s = q̃̇ + Λ q̃` of the last tick.
+    /// The sliding variable `s = q̃̇ + Λ q̃` of the last tick (NaN after a
+    /// tick with a non-finite measurement).
     pub fn sliding(&self) -> &[f64] {
         self.s.as_slice()
+    }
+
+    /// `â_k`: the estimate the last tick's torque used (the estimate
+    /// before that tick's adaptation step).
+    pub fn applied_estimate(&self) -> &[f64] {
+        self.applied.as_slice()
     }
 }
 
 impl Controller for Adaptive {
     fn compute(&mut self, t: f64, q: &[f64], qd: &[f64], out: &mut ControlOutput) {
         let n = self.c.dof();
+        self.applied.copy_from(&self.estimate);
         if !self.target.begin(&mut self.c, t, q, qd, out) {
+            self.s.fill(f64::NAN);
             return;
         }
         let r = &self.target.r;
@@ -383,6 +396,9 @@ impl Controller for Adaptive {
         Some(super::ParameterEstimate {
             names: &self.names,
             values: self.estimate.as_slice(),
+            applied: self.applied.as_slice(),
+            gamma: self.gamma.as_slice(),
+            sliding: self.s.as_slice(),
         })
     }
 }

@@ -143,7 +143,16 @@ pub trait Controller: Send {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ParameterEstimate<'a> {
     pub names: &'a [String],
+    /// The current estimate (after the last tick's adaptation step).
     pub values: &'a [f64],
+    /// The estimate the last tick's torque used (`â_k`, before its
+    /// adaptation step): what belongs to the state that tick answered.
+    pub applied: &'a [f64],
+    /// The adaptation gains, the diagonal of `Γ` (0: frozen).
+    pub gamma: &'a [f64],
+    /// The law's error signal at the last tick, one per joint (Slotine–Li:
+    /// the sliding variable `s = q̃̇ + Λ q̃`).
+    pub sliding: &'a [f64],
 }
 
 /// Everything a controller writes per tick; preallocate once with

@@ -11,6 +11,8 @@
 //!   services are blackboards).
 //! * [`monitor`]: the [`PeerMonitor`], dead-node detection of the peer.
 //! * [`telemetry`]: every tick to the recorder, off the real-time path.
+//! * [`estimate`]: the adaptive laws' parameter estimates, on their own
+//!   log service.
 //! * [`IpcError`]: what can fail (at setup only).
 //! * [`waiting`]: [`WaitOutcome`] and the mechanics of the three
 //!   [`WaitStrategy`](crate::rt::WaitStrategy)s.
@@ -45,6 +47,7 @@
 
 pub mod endpoint;
 mod error;
+pub mod estimate;
 pub mod messages;
 pub mod monitor;
 pub mod names;

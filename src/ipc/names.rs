@@ -1,7 +1,7 @@
 //! What the iceoryx2 services of one experiment are called, and the
 //! settings every process opens them with.
 //!
-//! Per experiment `<exp>` there are eight services:
+//! Per experiment `<exp>` there are nine services:
 //!
 //! | service                          | pattern    | content                      |
 //! |----------------------------------|------------|------------------------------|
@@ -13,10 +13,11 @@
 //! | `torqueloop/<exp>/log/controller`| pub-sub    | every command (recorder)     |
 //! | `torqueloop/<exp>/log/report`    | pub-sub    | end-of-run reports           |
 //! | `torqueloop/<exp>/log/ack`       | blackboard | what the recorder has taken  |
+//! | `torqueloop/<exp>/log/estimate`  | pub-sub    | every parameter estimate (adaptive laws) |
 //!
 //! The first four are opened by the [`Endpoint`](super::Endpoint) (why the
-//! data services are blackboards: see [`super::ports`]); the four `log/`
-//! services by [`super::telemetry`]: the loops reach them through a
+//! data services are blackboards: see [`super::ports`]); the five `log/`
+//! services by [`super::telemetry`] (`log/estimate`: [`super::estimate`]): the loops reach them through a
 //! forwarder thread.
 //!
 //! All service settings are constants of this module (not configuration),
@@ -99,7 +100,7 @@ pub fn validate_experiment_name(name: &str) -> Result<(), IpcError> {
     }
 }
 
-/// The eight service names of one experiment.
+/// The nine service names of one experiment.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The experiment name.
@@ -120,6 +121,9 @@ pub struct ServiceNames {
     pub log_report: String,
     /// `torqueloop/<exp>/log/ack` (blackboard, what the recorder has taken)
     pub log_ack: String,
+    /// `torqueloop/<exp>/log/estimate` (publish-subscribe, every parameter
+    /// estimate of an adaptive law)
+    pub log_estimate: String,
 }
 
 impl ServiceNames {
@@ -137,6 +141,7 @@ impl ServiceNames {
             log_controller: format!("{base}/log/controller"),
             log_report: format!("{base}/log/report"),
             log_ack: format!("{base}/log/ack"),
+            log_estimate: format!("{base}/log/estimate"),
         })
     }
 }

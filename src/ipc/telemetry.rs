@@ -196,6 +196,11 @@ pub trait LogRecord: Copy + Send + Debug + Default + 'static {
     fn set_epoch(batch: &mut Self::Batch, epoch: u64);
     /// The sender's epoch of a received batch.
     fn epoch(batch: &Self::Batch) -> u64;
+    /// This stream's (epoch, records, reports) counters in the recorder's
+    /// acknowledgement; by default those of [`SOURCE`](Self::SOURCE).
+    fn ack_slot(ack: &mut LogAck) -> (&mut u64, &mut u64, &mut u64) {
+        ack.slot(Self::SOURCE)
+    }
 }
 
 macro_rules! batch_type {
@@ -387,6 +392,11 @@ pub struct LogAck {
     pub controller_epoch: u64,
     pub controller_records: u64,
     pub controller_reports: u64,
+    /// The controller's parameter-estimate stream
+    /// ([`super::estimate::EstimateRecord`]).
+    pub estimate_epoch: u64,
+    pub estimate_records: u64,
+    pub estimate_reports: u64,
 }
 
 impl LogAck {
@@ -408,7 +418,17 @@ impl LogAck {
     /// Count `records` records and `reports` reports from `source`'s
     /// sender `epoch` (a new epoch restarts the counts).
     fn add(&mut self, source: Peer, epoch: u64, records: u64, reports: u64) {
-        let (e, r, p) = self.slot(source);
+        Self::count(self.slot(source), epoch, records, reports);
+    }
+
+    /// Count into one stream's counters (a new epoch restarts them).
+    pub(super) fn count(
+        slot: (&mut u64, &mut u64, &mut u64),
+        epoch: u64,
+        records: u64,
+        reports: u64,
+    ) {
+        let (e, r, p) = slot;
         if *e != epoch {
             *e = epoch;
             *r = 0;
@@ -423,12 +443,18 @@ impl LogAck {
         let (e, r, p) = self.slot(source);
         *e == epoch && *r >= records && *p >= reports
     }
+
+    /// [`covers`](Self::covers) for the stream of record type `R`.
+    pub fn covers_stream<R: LogRecord>(mut self, epoch: u64, records: u64, reports: u64) -> bool {
+        let (e, r, p) = R::ack_slot(&mut self);
+        *e == epoch && *r >= records && *p >= reports
+    }
 }
 
 /// How long a finishing forwarder waits for the recorder's acknowledgement.
 pub const ACK_TIMEOUT: Duration = Duration::from_secs(2);
 
-fn open_log_service<T: ZeroCopySend + Debug + 'static>(
+pub(super) fn open_log_service<T: ZeroCopySend + Debug + 'static>(
     node: &Node<Svc>,
     name: &str,
     buffer: usize,
@@ -767,7 +793,7 @@ fn forward<R: LogRecord>(
             if ack
                 .0
                 .get()
-                .covers(R::SOURCE, epoch, stats.records_sent, stats.reports_sent)
+                .covers_stream::<R>(epoch, stats.records_sent, stats.reports_sent)
             {
                 stats.acknowledged = true;
                 break;
@@ -844,6 +870,7 @@ pub struct TelemetrySubscriber {
     plant: Subscriber<Svc, PlantBatch, ()>,
     controller: Subscriber<Svc, ControllerBatch, ()>,
     reports: Subscriber<Svc, ReportMsg, ()>,
+    estimates: super::estimate::EstimateSubscriber,
 }
 
 impl Debug for TelemetrySubscriber {
@@ -896,6 +923,7 @@ impl TelemetrySubscriber {
             .map_err(sub(&names.log_report))?;
         // The first subscriber (the recorder) acknowledges; a second one (a
         // live monitor) only reads.
+        let estimates = super::estimate::EstimateSubscriber::create(&node, &names)?;
         let ack_service = open_or_create_blackboard(&node, &names.log_ack, LogAck::default())?;
         let ack_entry = match ack_service.writer_builder().create() {
             Ok(w) => {
@@ -916,6 +944,7 @@ impl TelemetrySubscriber {
             plant,
             controller,
             reports,
+            estimates,
         })
     }
 
@@ -967,9 +996,28 @@ impl TelemetrySubscriber {
     }
 }
 
+impl TelemetrySubscriber {
+    /// Hand every waiting batch of parameter estimates to `f` (like
+    /// [`drain`](Self::drain)); returns how many there were.
+    pub fn drain_estimates(
+        &self,
+        f: impl FnMut(&super::estimate::EstimateBatch),
+    ) -> Result<usize, IpcError> {
+        let mut ack = self.ack.get();
+        let n = drain_batches::<super::estimate::EstimateRecord>(&self.estimates.sub, &mut ack, f)?;
+        if n > 0 {
+            self.ack.set(ack);
+            if let Some((e, _, _)) = &self.ack_entry {
+                e.update_with_copy(ack);
+            }
+        }
+        Ok(n)
+    }
+}
+
 /// Hand every waiting batch on `sub` to `f` and count its records in
 /// `ack`; returns how many batches there were.
-fn drain_batches<R: LogRecord>(
+pub(super) fn drain_batches<R: LogRecord>(
     sub: &Subscriber<Svc, R::Batch, ()>,
     ack: &mut LogAck,
     mut f: impl FnMut(&R::Batch),
@@ -981,7 +1029,7 @@ fn drain_batches<R: LogRecord>(
     {
         let b = s.payload();
         f(b);
-        ack.add(R::SOURCE, R::epoch(b), R::records(b).len() as u64, 0);
+        LogAck::count(R::ack_slot(ack), R::epoch(b), R::records(b).len() as u64, 0);
         n += 1;
     }
     Ok(n)

@@ -1086,6 +1086,49 @@ pub fn hdr_v2_is_safe(bytes: &[u8]) -> bool {
         && high <= 1 << 53
 }
 
+/// The numbers of a `torqueloop_msgs/msg/ParameterEstimate`, in reused
+/// buffers (the names are skipped unless asked for).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParameterEstimateBuf {
+    pub stamp_ns: u64,
+    pub answers_seq: u64,
+    pub name: Vec<String>,
+    pub estimate: Vec<f64>,
+    pub sliding: Vec<f64>,
+    pub lyapunov: f64,
+    pub lyapunov_kinetic: f64,
+    pub lyapunov_parameter: f64,
+}
+
+/// Decodes a `ParameterEstimate` into `out`; `names`: also the names
+/// (allocates only bytes that are in the message).
+pub fn decode_parameter_estimate(
+    data: &[u8],
+    out: &mut ParameterEstimateBuf,
+    names: bool,
+) -> Result<(), CdrViewError> {
+    let mut c = Cdr::new(data)?;
+    out.stamp_ns = c.stamp_ns()?;
+    c.str()?; // frame_id
+    out.answers_seq = c.u64()?;
+    let n = c.u32()? as usize;
+    if names {
+        out.name.clear();
+    }
+    for _ in 0..n {
+        let s = c.str()?;
+        if names {
+            out.name.push(String::from_utf8_lossy(s).into_owned());
+        }
+    }
+    c.f64_seq(&mut out.estimate)?;
+    c.f64_seq(&mut out.sliding)?;
+    out.lyapunov = c.f64()?;
+    out.lyapunov_kinetic = c.f64()?;
+    out.lyapunov_parameter = c.f64()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1102,6 +1145,40 @@ mod tests {
             velocity: vec![1.0, 2.0, 3.0],
             effort: vec![-7.0, 8.5, 1e-300],
         }
+    }
+
+    #[test]
+    fn parameter_estimate_view_agrees_with_serde() {
+        let m = crate::log::ros::ParameterEstimate {
+            header: crate::log::ros::Header {
+                stamp: crate::log::ros::Time { sec: 3, nanosec: 7 },
+                frame_id: String::new(),
+            },
+            answers_seq: 3000,
+            name: vec!["joint2.m".into(), "joint2.mc_x".into()],
+            estimate: vec![1.5, -0.25],
+            sliding: vec![0.125, 2.0],
+            lyapunov: 4.0,
+            lyapunov_kinetic: 1.0,
+            lyapunov_parameter: 3.0,
+        };
+        let bytes = crate::log::ros::encode(&m).unwrap();
+        let mut b = ParameterEstimateBuf::default();
+        decode_parameter_estimate(&bytes, &mut b, true).unwrap();
+        assert_eq!(b.stamp_ns, 3_000_000_007);
+        assert_eq!(b.answers_seq, 3000);
+        assert_eq!(b.name, m.name);
+        assert_eq!(b.estimate, m.estimate);
+        assert_eq!(b.sliding, m.sliding);
+        assert_eq!(
+            (b.lyapunov, b.lyapunov_kinetic, b.lyapunov_parameter),
+            (4.0, 1.0, 3.0)
+        );
+        assert_eq!(
+            crate::log::ros::decode::<crate::log::ros::ParameterEstimate>(&bytes).unwrap(),
+            m
+        );
+        assert!(decode_parameter_estimate(&bytes[..bytes.len() - 3], &mut b, false).is_err());
     }
 
     #[test]

@@ -423,6 +423,65 @@ pub fn decode<'de, T: Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, CdrError>
     cdr::deserialize::<T>(bytes).map_err(|e| CdrError(e.to_string()))
 }
 
+/// Topic of [`ParameterEstimate`] (only in logs of laws that estimate
+/// parameters).
+pub const TOPIC_PARAMETER_ESTIMATE: &str = "/controller/parameter_estimate";
+
+/// `torqueloop_msgs/msg/ParameterEstimate`: the inertial parameters a
+/// control law estimates online, one message per controller answer.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ParameterEstimate {
+    /// Plant time of the state answered.
+    pub header: Header,
+    pub answers_seq: u64,
+    /// `"<joint>.<parameter>"` (parameters `m, mc_x, mc_y, mc_z, I_xx,
+    /// I_xy, I_yy, I_xz, I_yz, I_zz` of each estimated body).
+    pub name: Vec<String>,
+    /// The estimate `â_k` the torque answering this state used.
+    pub estimate: Vec<f64>,
+    /// The law's error signal at the state (`s = q̃̇ + Λ q̃`).
+    pub sliding: Vec<f64>,
+    /// `V = ½ sᵀ M(q) s + ½ ãᵀ Γ⁻¹ ã` (recorder, plant's model).
+    pub lyapunov: f64,
+    /// `½ sᵀ M(q) s`.
+    pub lyapunov_kinetic: f64,
+    /// `½ ãᵀ Γ⁻¹ ã`.
+    pub lyapunov_parameter: f64,
+}
+
+impl ParameterEstimate {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/ParameterEstimate";
+    pub const DEF: &'static str = "\
+# The inertial parameters a control law estimates online (law = \"adaptive\"),
+# one message per controller answer; header.stamp is the plant time of the
+# state answered.
+std_msgs/Header header
+uint64 answers_seq
+# \"<joint>.<parameter>\", the parameters m, mc_x, mc_y, mc_z, I_xx, I_xy, I_yy,
+# I_xz, I_yz, I_zz of each estimated body (first moment and inertia about the
+# body frame origin, in that frame)
+string[] name
+# the estimate the torque answering this state used
+float64[] estimate
+# the law's error signal at the state: s = dq - dq_d + Lambda (q - q_d)
+float64[] sliding
+# Slotine-Li Lyapunov function V = 1/2 s^T M(q) s + 1/2 e^T Gamma^-1 e,
+# e = estimate - true parameters, computed by the recorder with the plant's
+# model (parameters with Gamma = 0 left out); NaN if it cannot be computed
+float64 lyapunov
+float64 lyapunov_kinetic
+float64 lyapunov_parameter
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+";
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

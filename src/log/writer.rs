@@ -380,6 +380,36 @@ impl<W: Write + Seek> McapLog<W> {
         )
     }
 
+    /// A channel of `schema_name` (registered with its `ros2msg` text
+    /// `schema`) on `topic`, for topics only some runs have; returns its id
+    /// for [`write_message`](Self::write_message).
+    pub fn add_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: &str,
+    ) -> Result<u16, LogError> {
+        let id = self
+            .w
+            .add_schema(schema_name, SCHEMA_ENCODING, schema.as_bytes())?;
+        Ok(self
+            .w
+            .add_channel(id, topic, MESSAGE_ENCODING, &BTreeMap::new())?)
+    }
+
+    /// One message on a channel of [`add_channel`](Self::add_channel).
+    pub fn write_message<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        topic: &'static str,
+        sequence: u64,
+        log_time: u64,
+        publish_time: u64,
+        msg: &T,
+    ) -> Result<(), LogError> {
+        self.put(channel, topic, sequence, log_time, publish_time, msg)
+    }
+
     /// A metadata record.
     pub fn metadata(
         &mut self,

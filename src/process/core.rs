@@ -414,6 +414,11 @@ impl ControllerCore {
         &self.out
     }
 
+    /// The law's parameter estimate, if it has one (`law = "adaptive"`).
+    pub fn parameter_estimate(&self) -> Option<control::ParameterEstimate<'_>> {
+        self.controller.parameter_estimate()
+    }
+
     /// The request to end the run that a controller stopped by SIGINT or
     /// SIGTERM publishes: its last command with [`command_flags::STOP`]
     /// (never applied; the plant ends the run on it).

@@ -807,6 +807,8 @@ pub struct ControllerLoop {
     commands: CommandPublisher,
     monitor: PeerMonitor,
     ins: ControllerInstruments,
+    /// The law's parameter estimates to the recorder (laws with one).
+    estimates: Option<super::estimates::EstimateSource>,
     strategy: WaitStrategy,
     expected: Handshake,
     inject: Option<NanInjection>,
@@ -851,12 +853,17 @@ impl ControllerLoop {
             Some(endpoint.stop_token()),
         )?;
         let ins = ControllerInstruments::new(Some(telemetry::<ControllerRecord>(exp, opts)?));
+        let estimates = match core.parameter_estimate() {
+            Some(_) => Some(super::estimates::EstimateSource::new(telemetry(exp, opts)?)),
+            None => None,
+        };
         Ok(Self {
             core,
             states,
             commands,
             monitor,
             ins,
+            estimates,
             strategy,
             expected: handshake_of(exp),
             inject: opts.inject_nan,
@@ -994,6 +1001,9 @@ impl ControllerLoop {
         let done = now_ns();
         self.ins
             .tick(s, &cmd, done, self.core.output().manipulability);
+        if let (Some(e), Some(est)) = (&mut self.estimates, self.core.parameter_estimate()) {
+            e.tick(s, cmd.t_sent_ns, &est);
+        }
         self.ticks += 1;
         self.last_seq = Some(s.seq);
         self.last_rx = t_rx;
@@ -1012,12 +1022,24 @@ impl ControllerLoop {
         let Self {
             monitor,
             mut ins,
+            estimates,
             ticks,
             interrupted,
             failure,
             ..
         } = self;
         drop(monitor);
+        // Before the controller's own pipe, whose publisher tells the
+        // recorder that the controller is still there.
+        if let Some(e) = estimates {
+            let s = e.finish();
+            if s.ring_dropped + s.records_undelivered > 0 {
+                eprintln!(
+                    "controller: warning: {} parameter-estimate records dropped at the ring, {} not delivered",
+                    s.ring_dropped, s.records_undelivered
+                );
+            }
+        }
         let histograms = stats_of(ins.histograms());
         let pipe = ins.pipe.take();
         let telemetry = finish_pipe(

@@ -2,6 +2,7 @@
 //! and the [`launcher`] that runs the three as processes.
 
 pub mod core;
+pub mod estimates;
 pub mod launcher;
 pub mod loops;
 pub mod recorder;

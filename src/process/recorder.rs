@@ -27,6 +27,7 @@ use thiserror::Error;
 use super::core::{ControllerCore, PlantCore, PlantSetup, Summary};
 use crate::config::{BuildError, Experiment};
 use crate::dynamics::{self, Data};
+use crate::ipc::estimate::EstimateRecord;
 use crate::ipc::telemetry::{
     ControllerRecord, LogRecord, NO_COMMAND, PlantRecord, Received, ReportMsg, TelemetrySubscriber,
     report_kind,
@@ -89,6 +90,8 @@ pub struct RecorderStats {
     pub path: String,
     pub plant: StreamStats,
     pub controller: StreamStats,
+    /// Parameter-estimate records (`log/estimate`; adaptive laws only).
+    pub estimate: StreamStats,
     pub reports: u64,
     pub messages: u64,
     /// Safe-mode entries (`safe_mode_enter` events).
@@ -112,7 +115,7 @@ pub struct RecorderStats {
 
 impl RecorderStats {
     pub fn dropped(&self) -> u64 {
-        self.plant.dropped + self.controller.dropped
+        self.plant.dropped + self.controller.dropped + self.estimate.dropped
     }
 }
 
@@ -188,6 +191,9 @@ pub struct Recorder {
     data: Data,
     plant_seq: SeqCheck,
     controller_seq: SeqCheck,
+    /// The parameter estimates' channel (laws with an estimate only).
+    estimates: Option<super::estimates::EstimateLog>,
+    estimate_seq: SeqCheck,
     last_plant_flags: u32,
     last_tick: u64,
     period_ns: u64,
@@ -197,6 +203,8 @@ pub struct Recorder {
     rejection_logged: bool,
     reaction: &'static str,
     watchdog_ticks: u32,
+    /// The experiment's law (for messages).
+    law: String,
     stats: RecorderStats,
     started: Instant,
     cpu0: f64,
@@ -293,6 +301,9 @@ impl Recorder {
                 log.attach(&file_name(&p), media, &bytes, 0)?;
             }
         }
+        let law = exp.build_controller()?;
+        let estimates =
+            super::estimates::EstimateLog::create(exp, law.parameter_estimate(), &mut log)?;
         log.flush()?;
         let data = Data::new(&model);
         Ok(Self {
@@ -302,6 +313,8 @@ impl Recorder {
             data,
             plant_seq: SeqCheck::default(),
             controller_seq: SeqCheck::default(),
+            estimates,
+            estimate_seq: SeqCheck::default(),
             last_plant_flags: 0,
             last_tick: 0,
             period_ns: exp.period_ns,
@@ -313,6 +326,7 @@ impl Recorder {
                 crate::safety::Reaction::Zero => "zero",
             },
             watchdog_ticks: exp.safety.watchdog_ticks,
+            law: exp.controller.law().to_string(),
             stats: RecorderStats {
                 path: out.display().to_string(),
                 ..RecorderStats::default()
@@ -486,6 +500,40 @@ impl Recorder {
         Ok(())
     }
 
+    /// One parameter-estimate record from the sender `epoch` (a record
+    /// the experiment's law does not make is counted and dropped).
+    pub fn estimate(&mut self, epoch: u64, rec: &EstimateRecord) -> Result<(), RecordError> {
+        let Some(gap) = self.estimate_seq.check(epoch, rec.log_seq) else {
+            return Ok(());
+        };
+        let tick = rec.answers_seq;
+        if gap > 0 {
+            self.event(
+                tick,
+                "recorder",
+                EventKind::Drop,
+                format!(
+                    "{gap} parameter-estimate records missing before record {}",
+                    rec.log_seq
+                ),
+            )?;
+        }
+        match self.estimates.as_mut() {
+            Some(e) => e.write(&mut self.log, rec)?,
+            None if rec.log_seq == 0 => self.event(
+                tick,
+                "controller",
+                EventKind::BadReport,
+                format!(
+                    "parameter estimates from a controller whose law ({}) has none",
+                    self.law
+                ),
+            )?,
+            None => {}
+        }
+        Ok(())
+    }
+
     /// A report of a loop process.
     pub fn report(&mut self, msg: &ReportMsg) -> Result<(), RecordError> {
         self.stats.reports += 1;
@@ -569,6 +617,7 @@ impl Recorder {
     pub fn finish(mut self) -> Result<RecorderStats, RecordError> {
         self.stats.plant = self.plant_seq.stats;
         self.stats.controller = self.controller_seq.stats;
+        self.stats.estimate = self.estimate_seq.stats;
         self.stats.wall_s = self.started.elapsed().as_secs_f64();
         self.stats.cpu_s = crate::rt::clock::process_cpu_s() - self.cpu0;
         let tick = self.last_tick;
@@ -694,6 +743,17 @@ pub fn run_recorder(
                 error = Some(e);
             }
         })?;
+        let n = n + sub.drain_estimates(|b| {
+            if error.is_none() {
+                let epoch = EstimateRecord::epoch(b);
+                if let Err(e) = EstimateRecord::records(b)
+                    .iter()
+                    .try_for_each(|r| rec.estimate(epoch, r))
+                {
+                    error = Some(e);
+                }
+            }
+        })?;
         if let Some(e) = error {
             return Err(e);
         }
@@ -785,6 +845,10 @@ pub fn record_lockstep_in_process(
                 reserved: 0,
             },
         )?;
+        if let Some(est) = ctrl.parameter_estimate() {
+            let r = super::estimates::record_of(k, &state, cmd.t_sent_ns, &est);
+            rec.estimate(ce, &r)?;
+        }
         if k == exp.ticks {
             break;
         }
