@@ -185,6 +185,102 @@ fn planar_arm_tracks_and_identifies_an_unknown_load() {
     );
 }
 
+/// The recorded planar run, analysed: `analyze`'s `parameter_estimates`
+/// has the plant's values, the controller's initial estimate and the
+/// load's mass at the end; the Lyapunov function in the log starts at the
+/// value computed here from the law's internals and the plant's CRBA, and
+/// never increases beyond integration error.
+#[test]
+fn the_recorded_planar_run_shows_the_estimates_converge_and_v_decrease() {
+    use torqueloop::analysis::{AnalyzeOptions, analyze_file, plots, report};
+    let exp = experiment("planar2r_payload_adaptive.toml", Overrides::default());
+    let dir = std::env::temp_dir().join(format!("torqueloop-adaptive-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("planar2r_payload_adaptive.mcap");
+    let (_, stats) =
+        torqueloop::process::recorder::record_lockstep_in_process(&exp, &log, 0.0).unwrap();
+    assert_eq!(stats.estimate.records, exp.ticks + 1);
+    assert_eq!(stats.dropped(), 0);
+    let opts = AnalyzeOptions {
+        collect_plots: true,
+        ..AnalyzeOptions::default()
+    };
+    let a = analyze_file(&log, &opts, &mut |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+    let p = a.parameter_estimates.as_ref().expect("parameter_estimates");
+    let body = 1; // the second link carries the end effector
+    let truth = exp.plant_model.bodies[body].to_parameters();
+    let initial = exp.controller_model.bodies[body].to_parameters();
+    assert_eq!(p.names.len(), 10);
+    assert_eq!(p.names[0], "joint2.m");
+    for k in 0..10 {
+        assert_eq!(p.truth[k], Some(truth[k]), "{}", p.names[k]);
+        assert_eq!(p.initial[k], Some(initial[k]), "{}", p.names[k]);
+    }
+    assert_eq!(p.samples, exp.ticks + 1);
+    let load = exp.payload.as_ref().unwrap().mass;
+    let mass = p.last[0] - initial[0];
+    assert!(
+        (mass - load).abs() < 0.05 * load,
+        "load mass {mass} vs {load}"
+    );
+    // V_0 from the law's internals at state 0 and the plant's model
+    let mut law = adaptive(&exp);
+    let mut plant = Plant::new(exp.plant_model.clone(), exp.plant, &exp.q0);
+    let q: Vec<f64> = plant.q.iter().copied().collect();
+    let qd: Vec<f64> = plant.qd.iter().copied().collect();
+    let mut out = ControlOutput::new(2);
+    law.compute(plant.t, &q, &qd, &mut out);
+    plant.step(out.tau.as_slice(), exp.period());
+    let s = DVector::from_column_slice(law.sliding());
+    let m = crba(&exp.plant_model, &mut Data::new(&exp.plant_model), &q).clone();
+    let gamma = law.gamma();
+    let v0 = 0.5 * s.dot(&(m * &s))
+        + (0..10)
+            .filter(|&k| gamma[k] > 0.0)
+            .map(|k| 0.5 * (initial[k] - truth[k]).powi(2) / gamma[k])
+            .sum::<f64>();
+    let v = p.lyapunov.as_ref().expect("V in the log");
+    eprintln!("V in the log: {v:?}, V_0 here {v0:e}");
+    assert!(
+        (v.initial - v0).abs() <= 1e-12 * v0,
+        "V_0 {} vs {v0}",
+        v.initial
+    );
+    assert_eq!(v.samples, exp.ticks + 1);
+    // Not increasing beyond integration error: per tick at most 1e-3·V_0
+    // (tests/adaptive.rs measures the excess over the dissipation at
+    // 1.4e-4·V_0), and never more than 1e-3·V_0 above its running minimum.
+    assert!(
+        v.max_step_increase <= 1e-3 * v.initial,
+        "V rose by {:e} in one tick (V_0 {:e})",
+        v.max_step_increase,
+        v.initial
+    );
+    assert!(
+        v.max_rise <= 1e-3 * v.initial,
+        "V climbed {:e} above its running minimum at t = {} s (V_0 {:e})",
+        v.max_rise,
+        v.max_rise_time_s,
+        v.initial
+    );
+    assert!(v.last < 0.2 * v.initial, "V {:e} → {:e}", v.initial, v.last);
+    // analyze --json and the plots
+    let j = report::json(&a);
+    assert_eq!(j["parameter_estimates"]["names"][0], "joint2.m");
+    assert_eq!(j["parameter_estimates"]["true"][0], truth[0]);
+    assert_eq!(j["parameter_estimates"]["initial"][0], initial[0]);
+    assert_eq!(j["parameter_estimates"]["final"][0], p.last[0]);
+    let files = plots::write_all(&a, &dir, "planar").unwrap();
+    for fig in ["planar_parameter_estimates.png", "planar_lyapunov.png"] {
+        let f = files
+            .iter()
+            .find(|f| f.path.ends_with(fig))
+            .unwrap_or_else(|| panic!("{fig} not written: {files:?}"));
+        assert!(f.ink > 0.01, "{fig}: {} of the pixels drawn", f.ink);
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
 #[test]
 fn planar_computed_torque_with_the_wrong_model_is_worse() {
     // The same run with computed torque on the model without the load: the

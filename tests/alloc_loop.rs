@@ -3,7 +3,7 @@
 //! tick, IPC publish and receive on both sides, the peer monitors' atomics,
 //! the stop request and termination checks, the per-tick instruments
 //! (latency histograms and the telemetry push to the recorder's forwarder
-//! thread) — in realtime (poll) and lockstep (wait for the answer) mode.
+//! thread, and for the adaptive law the parameter estimate's push) — in realtime (poll) and lockstep (wait for the answer) mode.
 //! Both ends run in this thread over real iceoryx2 services (a counting
 //! allocator sees every allocation of the thread; the forwarder and
 //! monitor threads are not real-time and may allocate).
@@ -93,6 +93,22 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
     let mut batches = 0;
     recorder.drain(|_| batches += 1).expect("drain");
     assert!(batches > 0, "telemetry reached the subscriber");
+    // A law with a parameter estimate sends it on its own service, the
+    // others send nothing there.
+    let mut estimates = 0;
+    recorder
+        .drain_estimates(|_| estimates += 1)
+        .expect("drain estimates");
+    let estimating = exp
+        .build_controller()
+        .expect("law")
+        .parameter_estimate()
+        .is_some();
+    assert_eq!(
+        estimates > 0,
+        estimating,
+        "{file}: {estimates} estimate batches"
+    );
     // (A subscriber that stays would be waited for, to acknowledge.)
     drop(recorder);
     let answered = ctrl.ticks();

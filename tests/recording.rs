@@ -257,6 +257,68 @@ fn two_process_lockstep_log_equals_the_in_process_run_tick_for_tick() {
     std::fs::remove_dir_all(dir).ok();
 }
 
+/// An adaptive law's estimates travel on their own log service: over IPC
+/// the log has one `/controller/parameter_estimate` per answer, equal
+/// byte for byte to the in-process recording (lockstep is deterministic;
+/// the recorder computes V from identical records).
+#[test]
+fn two_process_adaptive_log_has_the_parameter_estimate_of_every_answer() {
+    let _g = common::serial();
+    let name = "planar2r_payload_adaptive";
+    let dir = tempdir();
+    let ipc_log = dir.join("ipc.mcap");
+    let cfg = common::repo_path(&format!("configs/{name}.toml"));
+    let (code, out, err) = torqueloop(&[
+        "run",
+        cfg.to_str().unwrap(),
+        "--clock",
+        "lockstep",
+        "--duration",
+        "0.5",
+        "--out",
+        ipc_log.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("0 dropped"), "{out}");
+    let exp = common::lockstep_experiment(name, 0.5);
+    let local_log = dir.join("local.mcap");
+    record_lockstep_in_process(&exp, &local_log, 0.0).unwrap();
+    let ipc_bytes = std::fs::read(&ipc_log).unwrap();
+    let (ipc, clean) = messages(&ipc_bytes);
+    assert!(clean);
+    let (local, _) = messages(&std::fs::read(&local_log).unwrap());
+    let topic = ros::TOPIC_PARAMETER_ESTIMATE;
+    let n = exp.ticks;
+    assert_eq!(seqs(&ipc[topic]), (0..=n).collect::<Vec<_>>());
+    assert_eq!(
+        ipc[topic], local[topic],
+        "IPC and in-process estimates differ"
+    );
+    let first: ros::ParameterEstimate = ros::decode(&ipc[topic][0].2).unwrap();
+    assert_eq!(first.name.len(), 10);
+    assert_eq!(first.name[0], "joint2.m");
+    assert_eq!(first.estimate.len(), 10);
+    assert_eq!(first.sliding.len(), 2);
+    assert!(first.lyapunov > 0.0 && first.lyapunov.is_finite());
+    let last: ros::ParameterEstimate = ros::decode(&ipc[topic][n as usize].2).unwrap();
+    assert_eq!(last.answers_seq, n);
+    assert_ne!(last.estimate, first.estimate, "the estimate adapts");
+    let summary = mcap::Summary::read(&ipc_bytes).unwrap().unwrap();
+    let meta: BTreeMap<String, BTreeMap<String, String>> = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(&ipc_bytes, i).unwrap())
+        .map(|m| (m.name, m.metadata))
+        .collect();
+    let est = &meta["torqueloop.parameter_estimate"];
+    assert!(
+        est["names"].starts_with("[\"joint2.m\",\"joint2.mc_x\""),
+        "{est:?}"
+    );
+    assert!(meta["torqueloop.recorder"]["estimate"].contains("\"dropped\":0"));
+    std::fs::remove_dir_all(dir).ok();
+}
+
 #[test]
 fn realtime_log_has_no_gaps_and_records_the_rt_settings() {
     let _g = common::serial();

@@ -23,11 +23,14 @@
 //! * Timing: see [`timing`].
 //! * Effort limits for the plots: see [`limits`].
 //!
+//! * Parameter estimates of adaptive runs: see [`estimates`].
+//!
 //! [`report`] renders the table for people, the JSON line and the Markdown
 //! report, [`compare`] the side-by-side table of several runs, [`plots`]
 //! the PNG/SVG figures.
 
 pub mod compare;
+pub mod estimates;
 pub mod limits;
 pub mod plots;
 pub mod report;
@@ -296,6 +299,9 @@ pub struct RunAnalysis {
     pub events: Vec<EventRow>,
     #[serde(skip)]
     pub plot: PlotData,
+    /// For laws that estimate parameters (`adaptive`): the estimates and
+    /// the Lyapunov function ([`estimates`]).
+    pub parameter_estimates: Option<estimates::ParameterEstimates>,
 }
 
 impl RunAnalysis {

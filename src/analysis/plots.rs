@@ -8,7 +8,11 @@
 //! * `<stem>_effort`: τ vs time per joint with the effort limits;
 //! * `<stem>_lateness`: wake-up lateness vs time;
 //! * `<stem>_latency_percentiles`: the latency distributions as
-//!   HdrHistogram percentile plots (log x-axis of 1/(1−p)).
+//!   HdrHistogram percentile plots (log x-axis of 1/(1−p));
+//! * adaptive runs: `<stem>_parameter_estimates`, each adapted parameter's
+//!   estimate vs time against its true value (at most
+//!   [`MAX_ESTIMATE_PANELS`]), and `<stem>_lyapunov`, the Lyapunov function
+//!   `V` and its two parts vs time.
 //!
 //! Text is drawn with the DejaVu Sans font compiled into the binary
 //! (registered with plotters' `ab_glyph` backend), so the PNGs look the same
@@ -218,6 +222,34 @@ pub fn write_all(run: &RunAnalysis, dir: &Path, stem: &str) -> Result<Vec<PlotFi
             dir,
             &format!("{stem}_latency_percentiles"),
         )?);
+    }
+    if let Some(est) = &run.parameter_estimates {
+        let panels = estimate_panels(est);
+        if !panels.is_empty() {
+            out.extend(render(
+                &Estimates {
+                    est,
+                    panels,
+                    caption: &caption,
+                },
+                dir,
+                &format!("{stem}_parameter_estimates"),
+            )?);
+        }
+        if est
+            .lyapunov_series
+            .as_ref()
+            .is_some_and(|v| !v[0].is_empty())
+        {
+            out.extend(render(
+                &Lyapunov {
+                    est,
+                    caption: &caption,
+                },
+                dir,
+                &format!("{stem}_lyapunov"),
+            )?);
+        }
     }
     Ok(out)
 }
@@ -862,6 +894,94 @@ impl Figure for Percentiles<'_> {
             .label_font((FONT, 14))
             .draw()
             .map_err(err)
+    }
+}
+
+/// Most panels of the estimate figure.
+pub const MAX_ESTIMATE_PANELS: usize = 30;
+
+/// The parameters to draw: those that adapt (Γ > 0, or every one when the
+/// gains are not in the log) and have a series.
+fn estimate_panels(est: &super::estimates::ParameterEstimates) -> Vec<usize> {
+    (0..est.series.len())
+        .filter(|&i| !est.series[i].is_empty())
+        .filter(|&i| est.gamma.get(i).copied().flatten().is_none_or(|g| g > 0.0))
+        .take(MAX_ESTIMATE_PANELS)
+        .collect()
+}
+
+struct Estimates<'a> {
+    est: &'a super::estimates::ParameterEstimates,
+    panels: Vec<usize>,
+    caption: &'a str,
+}
+
+impl Figure for Estimates<'_> {
+    fn size(&self) -> (u32, u32) {
+        let (rows, _) = grid(self.panels.len());
+        (1400, 60 + 280 * rows as u32)
+    }
+    fn title(&self) -> String {
+        "Parameter estimates and their true values".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        let root = framed(root, &self.title(), self.caption)?;
+        let e = self.est;
+        let t = union(self.panels.iter().map(|&i| &e.series[i])).0;
+        let areas = root.split_evenly(grid(self.panels.len()));
+        for (area, &i) in areas.iter().zip(&self.panels) {
+            let name = e
+                .names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("parameter {i}"));
+            let lines = [(
+                "estimate".to_string(),
+                &e.series[i],
+                ACT_COLOR,
+                Style::Smooth,
+            )];
+            let truth = e.truth.get(i).copied().flatten();
+            let hlines: Vec<(Option<String>, f64, RGBColor)> = truth
+                .map(|v| (Some("true".to_string()), v, REF_COLOR))
+                .into_iter()
+                .collect();
+            time_panel(area, &name, "value [SI]", &lines, &hlines, t)?;
+        }
+        Ok(())
+    }
+}
+
+struct Lyapunov<'a> {
+    est: &'a super::estimates::ParameterEstimates,
+    caption: &'a str,
+}
+
+impl Figure for Lyapunov<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1400, 600)
+    }
+    fn title(&self) -> String {
+        "Lyapunov function V = ½ sᵀ M s + ½ ãᵀ Γ⁻¹ ã".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        root.fill(&WHITE).map_err(err)?;
+        let Some(v) = &self.est.lyapunov_series else {
+            return Ok(());
+        };
+        let title = format!("{} — {}", self.title(), self.caption);
+        time_panel(
+            root,
+            &title,
+            "V [J]",
+            &[
+                ("V".into(), &v[0], ACT_COLOR, Style::Smooth),
+                ("½ sᵀ M s".into(), &v[1], color(2), Style::Thin),
+                ("½ ãᵀ Γ⁻¹ ã".into(), &v[2], color(3), Style::Dashed),
+            ],
+            &[],
+            None,
+        )
     }
 }
 

@@ -362,6 +362,50 @@ pub fn sections(run: &RunAnalysis) -> Vec<Section> {
         }
         out.push(t);
     }
+    if let Some(p) = &run.parameter_estimates {
+        out.extend(estimate_sections(p));
+    }
+    out
+}
+
+/// The parameter estimates of an adaptive run and its Lyapunov function.
+fn estimate_sections(p: &super::estimates::ParameterEstimates) -> Vec<Section> {
+    let mut t = Section::new(
+        "Parameter estimates",
+        ["parameter", "true", "initial", "final", "final − true"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+    );
+    let at = |v: &[Option<f64>], i: usize| v.get(i).copied().flatten();
+    for (i, name) in p.names.iter().enumerate() {
+        let last = p.last.get(i).copied();
+        let err = last.zip(at(&p.truth, i)).map(|(a, b)| a - b);
+        t.row(vec![
+            name.clone(),
+            opt(at(&p.truth, i)),
+            opt(at(&p.initial, i)),
+            opt(last),
+            opt(err),
+        ]);
+    }
+    let mut out = vec![t];
+    if let Some(v) = &p.lyapunov {
+        let mut l = Section::new(
+            "Lyapunov function V = ½ sᵀ M s + ½ ãᵀ Γ⁻¹ ã",
+            vec![String::new(), String::new()],
+        );
+        for (k, x) in [
+            ("initial", v.initial),
+            ("final", v.last),
+            ("max", v.max),
+            ("largest increase in one tick", v.max_step_increase),
+            ("largest rise above its running minimum", v.max_rise),
+        ] {
+            l.row(vec![k.into(), num(x)]);
+        }
+        out.push(l);
+    }
     out
 }
 
@@ -404,7 +448,9 @@ fn latency_obj(r: &LatencyRow) -> Value {
 /// `joint_max_error_rad`, `cartesian_rms_error_m`, `cartesian_max_error_m`
 /// (null for joint-space runs), `effort_rms`, `saturated_fraction`,
 /// `latency_us` (metric → `{p50, p90, p99, p999, max}`); more detail
-/// follows them (see docs/ANALYSIS.md).
+/// follows them (see docs/ANALYSIS.md), and for adaptive runs
+/// `parameter_estimates` (`{names, true, initial, final, lyapunov, …}`,
+/// [`super::estimates::ParameterEstimates`]).
 pub fn json(run: &RunAnalysis) -> Value {
     let mut lat = Map::new();
     let mut lat_src = Map::new();
@@ -415,7 +461,7 @@ pub fn json(run: &RunAnalysis) -> Value {
     let j = run.joint.as_ref();
     let c = run.cartesian.as_ref();
     let empty: Vec<f64> = Vec::new();
-    json!({
+    let mut v = json!({
         "file": run.file,
         "duration_s": run.duration_s,
         "ticks": run.ticks,
@@ -455,7 +501,11 @@ pub fn json(run: &RunAnalysis) -> Value {
         "stopped_at_window_end": run.stopped_at_window_end,
         "truncated": run.truncated,
         "notes": run.notes,
-    })
+    });
+    if let Some(p) = &run.parameter_estimates {
+        v["parameter_estimates"] = json!(p);
+    }
+    v
 }
 
 /// Path of `target` relative to `from_dir` when it lies below it, else as

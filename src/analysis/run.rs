@@ -293,6 +293,7 @@ pub(crate) struct RunAnalyzer<'a> {
     messages_in_window: u64,
     last_log_time: [u64; 9],
     done: bool,
+    estimates: super::estimates::EstimateCollector,
 }
 
 impl<'a> RunAnalyzer<'a> {
@@ -342,6 +343,11 @@ impl<'a> RunAnalyzer<'a> {
             messages_in_window: 0,
             last_log_time: [0; 9],
             done: false,
+            estimates: super::estimates::EstimateCollector::new(
+                opts.collect_plots.then_some(opts.plot_points),
+                opts.from_s.map_or(0, ns),
+                opts.to_s.map_or(u64::MAX, ns),
+            ),
         }
     }
 
@@ -842,6 +848,7 @@ impl<'a> RunAnalyzer<'a> {
         }
         let latency = self.timing.rows(!windowed, self.opts.collect_plots);
         let _ = self.messages_in_window;
+        let parameter_estimates = self.estimates.finish(&mut notes);
         Ok(RunAnalysis {
             file,
             meta: self.meta,
@@ -879,6 +886,7 @@ impl<'a> RunAnalyzer<'a> {
             latency,
             events: self.events,
             plot,
+            parameter_estimates,
         })
     }
 }
@@ -913,6 +921,9 @@ fn advance(ring: &mut Ring, eval: &mut Eval, new_base: u64) {
 
 impl LogVisitor for RunAnalyzer<'_> {
     fn channel(&mut self, c: &ChannelInfo) {
+        if self.estimates.channel(c) {
+            return;
+        }
         let known = TOPICS.iter().find(|(_, name, _)| *name == c.topic);
         let topic = match known {
             Some((t, _, ty)) if c.schema_name == *ty && c.message_encoding == MESSAGE_ENCODING => {
@@ -946,6 +957,9 @@ impl LogVisitor for RunAnalyzer<'_> {
     }
 
     fn message(&mut self, m: &MessageRef<'_>) {
+        if self.estimates.message(m, self.period_ns) {
+            return;
+        }
         let Some(Some(topic)) = self.by_channel.get(m.channel_id as usize).copied() else {
             return;
         };
@@ -997,6 +1011,7 @@ impl LogVisitor for RunAnalyzer<'_> {
     }
 
     fn metadata(&mut self, name: &str, e: &BTreeMap<String, String>) {
+        self.estimates.metadata(name, e);
         let s = |k: &str| e.get(k).cloned();
         let num = |k: &str| {
             e.get(k)
