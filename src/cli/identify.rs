@@ -23,7 +23,11 @@
 //!   parameters and the 10 parameters of the body carrying `FRAME` are
 //!   estimated; minus the link's own they are the load's, reported as
 //!   mass, centre of mass and inertia in `FRAME`, and `--out FILE` writes
-//!   them as a `[plant.payload]` section that experiment files accept.
+//!   them as a `[plant.payload]` section that experiment files accept:
+//!   pasted into one, or read by `[controller_model] payload_file = FILE`
+//!   (the controller's model carries the identified payload, the plant its
+//!   own: `configs/panda_payload_identified.toml`, the chain in
+//!   `tools/identify_payload.sh`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -30,6 +30,8 @@
 //! [controller_model]              # how the controller's model differs
 //! mass_scale = 1.0
 //! knows_payload = true
+//! # payload_file = "identified/panda_payload.toml"   # its [plant.payload] instead
+//! #                               # (from `torqueloop identify --out`; knows_payload = false)
 //!
 //! [trajectory.cartesian]          # or [trajectory.joint]
 //! type = "circle"
@@ -86,7 +88,7 @@ mod trajectory;
 
 pub use error::ConfigError;
 use error::Source;
-pub use models::ControllerModelSection;
+pub use models::{ControllerModelSection, load_payload_file};
 pub use realtime::RealtimeSection;
 pub use trajectory::TrajectorySection;
 
@@ -176,6 +178,7 @@ impl Experiment {
             &x.robot,
             payload.as_ref(),
             &raw.controller_model,
+            base,
             &x.q0,
             &src,
         )?;

@@ -3,6 +3,8 @@
 //! of it (`[controller_model]`), both checked to give finite dynamics at
 //! `q0`.
 
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 
 use super::error::{ConfigError, Source};
@@ -20,6 +22,12 @@ pub struct ControllerModelSection {
     pub knows_payload: bool,
     /// Whether the controller's model keeps the friction parameters.
     pub friction: bool,
+    /// A file with a `[plant.payload]` table (as `torqueloop identify
+    /// --payload-of FRAME --out FILE` writes it), relative to the
+    /// experiment file: the controller's model carries that payload
+    /// instead of the plant's (needs `knows_payload = false`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub payload_file: Option<PathBuf>,
 }
 
 impl Default for ControllerModelSection {
@@ -28,6 +36,7 @@ impl Default for ControllerModelSection {
             mass_scale: 1.0,
             knows_payload: true,
             friction: true,
+            payload_file: None,
         }
     }
 }
@@ -35,7 +44,10 @@ impl Default for ControllerModelSection {
 impl ControllerModelSection {
     /// True when the controller's model is the plant's.
     pub fn is_exact(&self, has_payload: bool) -> bool {
-        self.mass_scale == 1.0 && self.friction && (self.knows_payload || !has_payload)
+        self.mass_scale == 1.0
+            && self.friction
+            && (self.knows_payload || !has_payload)
+            && self.payload_file.is_none()
     }
 
     /// Checks the section; errors: (key in `[controller_model]`, message).
@@ -43,16 +55,62 @@ impl ControllerModelSection {
         if !(self.mass_scale.is_finite() && self.mass_scale > 0.0) {
             return Err(("mass_scale", "must be a positive number".into()));
         }
+        if self.payload_file.is_some() && self.knows_payload {
+            return Err((
+                "payload_file",
+                "the controller's model carries the payload of this file instead of the \
+                 plant's: set knows_payload = false"
+                    .into(),
+            ));
+        }
         Ok(())
     }
 }
 
+/// The `[plant.payload]` table of a payload file.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PayloadFile {
+    plant: PayloadFilePlant,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PayloadFilePlant {
+    payload: Payload,
+}
+
+/// The payload of `path` (a file with only a `[plant.payload]` table);
+/// the error says what is wrong with the file, with its line.
+pub fn load_payload_file(path: &Path) -> Result<Payload, String> {
+    let text = crate::model::read_text(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    toml::from_str::<PayloadFile>(&text)
+        .map(|f| f.plant.payload)
+        .map_err(|e| {
+            let line = e.span().map(|r| {
+                1 + text.as_bytes()[..r.start.min(text.len())]
+                    .iter()
+                    .filter(|&&b| b == b'\n')
+                    .count()
+            });
+            let at = line.map_or(String::new(), |l| format!(":{l}"));
+            format!(
+                "{}{at}: {} (expected a [plant.payload] table, as `torqueloop identify \
+                 --payload-of FRAME --out FILE` writes it)",
+                path.display(),
+                e.message()
+            )
+        })
+}
+
 /// The plant's model (`robot` with `payload`) and the controller's (as
-/// `section` says), both with finite dynamics at `q0`.
+/// `section` says, its `payload_file` relative to `base`), both with
+/// finite dynamics at `q0`.
 pub(super) fn build(
     robot: &Model,
     payload: Option<&Payload>,
     section: &ControllerModelSection,
+    base: &Path,
     q0: &[f64],
     src: &Source,
 ) -> Result<(Model, Model), ConfigError> {
@@ -71,6 +129,16 @@ pub(super) fn build(
     let mut controller = robot.clone().with_scaled_masses(scale);
     if let (Some(p), true) = (payload, section.knows_payload) {
         controller = attach(controller, &p.scaled(scale))?;
+    }
+    if let Some(file) = &section.payload_file {
+        let key = ["controller_model", "payload_file"];
+        let p = load_payload_file(&base.join(file)).map_err(|m| src.invalid(&key, m))?;
+        controller = p.scaled(scale).attach_to(controller).map_err(|(f, m)| {
+            src.invalid(
+                &key,
+                format!("{}: payload.{f}: {m}", base.join(file).display()),
+            )
+        })?;
     }
     if !section.friction {
         controller = controller.without_friction();
