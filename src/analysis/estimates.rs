@@ -247,3 +247,65 @@ impl EstimateCollector {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::ros::{self, Header, Time};
+
+    fn msg(tick: u64, v: f64) -> Vec<u8> {
+        ros::encode(&ParameterEstimate {
+            header: Header {
+                stamp: Time::from_ns(tick * 1_000_000),
+                frame_id: String::new(),
+            },
+            answers_seq: tick,
+            name: vec!["j.m".into()],
+            estimate: vec![tick as f64],
+            sliding: vec![0.0],
+            lyapunov: v,
+            lyapunov_kinetic: 0.0,
+            lyapunov_parameter: v,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn v_statistics_see_one_tick_increases_and_slow_climbs() {
+        let mut c = EstimateCollector::new(Some(16), 0, u64::MAX);
+        assert!(c.channel(&ChannelInfo {
+            id: 3,
+            topic: TOPIC_PARAMETER_ESTIMATE.into(),
+            message_encoding: MESSAGE_ENCODING.into(),
+            schema_name: ParameterEstimate::NAME.into(),
+            schema_encoding: "ros2msg".into(),
+        }));
+        // 10 → 4 (min), climbs by 0.5 per tick to 5.5, a gap, then 2
+        let vs = [(0, 10.0), (1, 4.0), (2, 4.5), (3, 5.0), (4, 5.5), (9, 2.0)];
+        for (tick, v) in vs {
+            let data = msg(tick, v);
+            let m = MessageRef {
+                channel_id: 3,
+                sequence: tick as u32,
+                log_time: tick * 1_000_000,
+                publish_time: 0,
+                data: &data,
+            };
+            assert!(c.message(&m, Some(1_000_000)));
+        }
+        let mut notes = Vec::new();
+        let p = c.finish(&mut notes).expect("estimates");
+        assert_eq!(p.names, ["j.m"]);
+        assert_eq!(p.last, [9.0]);
+        assert_eq!(p.samples, 6);
+        let v = p.lyapunov.unwrap();
+        assert_eq!((v.initial, v.last, v.max), (10.0, 2.0, 10.0));
+        // the largest one-tick increase: 0.5 (the jump 5.5 → 2 spans a gap)
+        assert_eq!(v.max_step_increase, 0.5);
+        // the climb above the running minimum 4: 1.5, at tick 4
+        assert_eq!(v.max_rise, 1.5);
+        assert_eq!(v.max_rise_time_s, 0.004);
+        assert_eq!(p.series[0].len(), 6);
+        assert!(notes.is_empty(), "{notes:?}");
+    }
+}

@@ -301,9 +301,11 @@ impl Recorder {
                 log.attach(&file_name(&p), media, &bytes, 0)?;
             }
         }
-        let law = exp.build_controller()?;
-        let estimates =
-            super::estimates::EstimateLog::create(exp, law.parameter_estimate(), &mut log)?;
+        // The law's names and initial estimate, if it has one (a law that
+        // cannot be built here, e.g. one outside this process, has none).
+        let law = exp.build_controller().ok();
+        let estimate = law.as_ref().and_then(|l| l.parameter_estimate());
+        let estimates = super::estimates::EstimateLog::create(exp, estimate, &mut log)?;
         log.flush()?;
         let data = Data::new(&model);
         Ok(Self {
