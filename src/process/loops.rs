@@ -1334,6 +1334,8 @@ pub struct ControllerLoop {
     core: ControllerCore,
     link: ControllerLink,
     inject: Option<NanInjection>,
+    /// The law's parameter estimates to the recorder (laws with one).
+    estimates: Option<super::estimates::EstimateSource>,
 }
 
 impl ControllerLoop {
@@ -1343,10 +1345,15 @@ impl ControllerLoop {
     pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
         let core = ControllerCore::new(exp.build_controller()?);
         let link = ControllerLink::new(LinkSetup::of(exp, opts))?;
+        let estimates = match core.parameter_estimate() {
+            Some(_) => Some(super::estimates::EstimateSource::new(telemetry(exp, opts)?)),
+            None => None,
+        };
         Ok(Self {
             core,
             link,
             inject: opts.inject_nan,
+            estimates,
         })
     }
 
@@ -1376,7 +1383,12 @@ impl ControllerLoop {
                 }
                 let mut cmd = *cmd;
                 let m = self.core.output().manipulability;
-                self.link.send(&state, &mut cmd, m)
+                let flow = self.link.send(&state, &mut cmd, m)?;
+                if let (Some(e), Some(est)) = (&mut self.estimates, self.core.parameter_estimate())
+                {
+                    e.tick(&state, cmd.t_sent_ns, &est);
+                }
+                Ok(flow)
             }
             Next::Idle => Ok(Flow::Continue),
             Next::Stop => Ok(Flow::Stop),
@@ -1385,6 +1397,17 @@ impl ControllerLoop {
 
     /// After the loop: see [`ControllerLink::finish`].
     pub fn finish(self, rt: Option<RtReport>) -> Result<ControllerOutcome, ProcessError> {
+        // Before the link's own pipe, whose publisher tells the recorder
+        // that the controller is still there.
+        if let Some(e) = self.estimates {
+            let s = e.finish();
+            if s.ring_dropped + s.records_undelivered > 0 {
+                eprintln!(
+                    "controller: warning: {} parameter-estimate records dropped at the ring, {} not delivered",
+                    s.ring_dropped, s.records_undelivered
+                );
+            }
+        }
         self.link.finish(rt)
     }
 }
