@@ -145,6 +145,7 @@ fn generate(path: &Path, minutes: f64) {
                 answered_seq: cmd.answers_seq,
                 missed: 0,
                 events: 0,
+                contact: plant.contact_record(),
             },
             Some(pose),
         )

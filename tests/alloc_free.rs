@@ -144,6 +144,71 @@ fn adaptive_law_ticks_do_not_allocate() {
     }
 }
 
+/// A plant step with contact active (a box of six planes 2 mm around the
+/// end effector, which falls into one of them under gravity; a sensor at
+/// the end effector), RK4 and semi-implicit Euler, substeps: the contact
+/// law at every integrator stage, the contact states and the sensor
+/// reading allocate nothing.
+#[test]
+fn plant_steps_with_contact_do_not_allocate() {
+    use torqueloop::sim::{Environment, PlaneConfig, Plant, PlantOptions};
+    for name in common::ROBOTS {
+        let model = common::robot(name);
+        let n = model.dof();
+        let q0 = common::pseudo_random(7, n, -0.5, 0.5);
+        let mut data = Data::new(&model);
+        dynamics::forward_kinematics(&model, &mut data, &q0);
+        let ee = data.o_m_f[model.ee_frame].trans;
+        let frame = model.frames[model.ee_frame].name.clone();
+        let planes: Vec<PlaneConfig> = (0..6)
+            .map(|k| {
+                let mut normal = [0.0; 3];
+                normal[k / 2] = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let mut point = [ee.x, ee.y, ee.z];
+                point[k / 2] -= normal[k / 2] * 2e-3;
+                PlaneConfig {
+                    frame: frame.clone(),
+                    point,
+                    normal,
+                    stiffness: 1e3,
+                    damping: 5.0,
+                    friction: 0.3,
+                    slip_velocity: 0.01,
+                    radius: 0.0,
+                }
+            })
+            .collect();
+        for (integrator, substeps) in [(Integrator::Rk4, 1), (Integrator::SemiImplicitEuler, 4)] {
+            let opts = PlantOptions {
+                integrator,
+                substeps,
+                ..Default::default()
+            };
+            let env = Environment::new(&model, &planes, &q0, integrator, 1e-3 / substeps as f64)
+                .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            let mut plant =
+                Plant::new(model.clone(), opts, &q0).with_environment(env, Some(model.ee_frame));
+            let tau = vec![0.0; n];
+            plant.step(&tau, 1e-3);
+            let mut touching = 0;
+            let mut wrench = [0.0; 6];
+            let count = allocations_in(|| {
+                for _ in 0..300 {
+                    plant.step(&tau, 1e-3);
+                    touching += plant.contacts().iter().any(|c| c.active) as u32;
+                    wrench = plant.sensor_wrench().unwrap_or_default();
+                }
+            });
+            assert_eq!(count, 0, "{name}, {integrator:?}: {count} allocations");
+            assert!(
+                touching > 0,
+                "{name}, {integrator:?}: no contact in 300 steps"
+            );
+            assert!(wrench.iter().all(|v| v.is_finite()));
+        }
+    }
+}
+
 #[test]
 fn the_counter_sees_allocations() {
     // Guards the test above against a counter that never counts.

@@ -59,7 +59,12 @@ fn handshake(plant: &mut PlantLoop, ctrl: &mut ControllerLoop) {
 
 fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
     let exp = experiment(file, format!("alloc_{tag}_{}", std::process::id()));
-    assert!(exp.ticks > 500, "{file}: {} ticks", exp.ticks);
+    ticks_allocate_in(exp, strategy, 20)
+}
+
+/// [`ticks_allocate`] of an experiment, after `warmup` ticks.
+fn ticks_allocate_in(exp: Experiment, strategy: WaitStrategy, warmup: u64) -> u64 {
+    assert!(exp.ticks > 500, "{}: {} ticks", exp.name, exp.ticks);
     // A subscriber on the log services, as the recorder has.
     let recorder = TelemetrySubscriber::create(&exp.name, "recorder").expect("recorder");
     let opts = LoopOptions::default();
@@ -79,14 +84,22 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
         assert_eq!(plant.step(wait).expect("plant step"), Flow::Continue);
         answer(ctrl);
     };
-    for k in 0..20 {
+    for k in 0..warmup {
         tick(k, &mut plant, &mut ctrl);
     }
+    let touching = |plant: &PlantLoop| plant.core().contact_record().active != 0;
+    let contact_before = touching(&plant);
+    let mut in_contact = 0;
     let n = allocations_in(|| {
         for k in 0..200 {
             tick(k, &mut plant, &mut ctrl);
+            in_contact += touching(&plant) as u32;
         }
     });
+    if !exp.environment.is_empty() {
+        assert!(contact_before, "in contact when counting starts");
+        assert!(in_contact > 100, "in contact for {in_contact} of 200 ticks");
+    }
     // The records really went through: the recorder's subscriber has them
     // (the forwarder threads publish them within a few ms).
     std::thread::sleep(std::time::Duration::from_millis(50));
@@ -98,10 +111,10 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
     let answered = ctrl.ticks();
     let c = ctrl.finish(None).expect("controller outcome");
     let p = plant.finish(None, 0).expect("plant outcome");
-    assert_eq!(p.summary.ticks, 220);
+    assert_eq!(p.summary.ticks, warmup + 200);
     assert_eq!(p.summary.missed_commands, 0);
     assert_eq!(p.summary.safe_mode_entries, 0);
-    assert_eq!((answered, c.ticks), (221, 221));
+    assert_eq!((answered, c.ticks), (warmup + 201, warmup + 201));
     n
 }
 
@@ -132,6 +145,57 @@ fn closed_loop_ticks_do_not_allocate() {
         );
         assert_eq!(n, 0, "{strategy:?}: allocations in 200 ticks");
     }
+}
+
+/// With contact active: the Panda's circle runs into one of four walls
+/// 2 cm around its start (the circle leaves the start in some horizontal
+/// direction), with a force/torque sensor at the flange. Counted once
+/// the tool is pressing a wall.
+#[test]
+fn closed_loop_ticks_with_contact_do_not_allocate() {
+    let path = common::repo_path("configs/panda_opspace_circle.toml");
+    let base = std::fs::read_to_string(&path).unwrap();
+    let over = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        ..Default::default()
+    };
+    let free = Experiment::from_str(&base, &path, &over).unwrap_or_else(|e| panic!("{e}"));
+    let m = &free.plant_model;
+    let mut data = torqueloop::dynamics::Data::new(m);
+    torqueloop::dynamics::forward_kinematics(m, &mut data, &free.q0);
+    let start = data.o_m_f[m.ee_frame].trans;
+    let mut text = base.clone();
+    for (axis, sign) in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
+        let mut point = [start.x, start.y, start.z];
+        point[axis] += sign * 0.02;
+        let mut normal = [0.0; 3];
+        normal[axis] = -sign;
+        text.push_str(&format!(
+            "\n[[environment.plane]]\nframe = \"panda_link8\"\npoint = {point:?}\n\
+             normal = {normal:?}\nstiffness = 1.0e4\ndamping = 50.0\nfriction = 0.2\n"
+        ));
+    }
+    text.push_str("\n[sensor]\nframe = \"panda_link8\"\n");
+    let mut exp = Experiment::from_str(&text, &path, &over).unwrap_or_else(|e| panic!("{e}"));
+    exp.name = format!("alloc_contact_{}", std::process::id());
+    assert_eq!(exp.environment.planes.len(), 4);
+    // ticks until the circle reaches a wall: the plant alone, same
+    // controller, in process
+    let mut core =
+        torqueloop::process::PlantCore::new(&torqueloop::process::PlantSetup::of(&exp), 0.0);
+    let mut ctrl = ControllerCore::new(exp.build_controller().unwrap());
+    let mut first = None;
+    for k in 0..exp.ticks {
+        let cmd = *ctrl.answer(core.state(), 0);
+        core.tick(Some(&cmd));
+        if core.contact_record().active != 0 {
+            first = Some(k);
+            break;
+        }
+    }
+    let first = first.expect("the circle reaches a wall");
+    let n = ticks_allocate_in(exp, WaitStrategy::Spin, first + 50);
+    assert_eq!(n, 0, "allocations in 200 ticks with contact");
 }
 
 /// The watchdog, safe mode (every reaction), rejected commands, a dead

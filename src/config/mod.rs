@@ -43,6 +43,19 @@
 //! resume = "auto"                 # "auto": leave safe mode on good commands | "never"
 //! resume_ticks = 10               # consecutive good commands before resuming (≥ 1)
 //! velocity_limit_trigger = true   # a joint above its model velocity limit → safe mode
+//!
+//! [[environment.plane]]           # a contact plane (sim::contact), up to 4; repeat the
+//! frame = "panda_hand_tcp"        # table for more planes or more touching frames
+//! point = [0.5, 0.0, 0.0]         # a point on the plane [m], world
+//! normal = [-1.0, 0.0, 0.0]       # outward unit normal, world
+//! stiffness = 1.0e4               # N/m
+//! damping = 30.0                  # N s/m (only in contact, never pulls); default 0
+//! friction = 0.3                  # Coulomb μ, regularised; default 0
+//! slip_velocity = 0.01            # ε of the regularisation [m/s]; default 0.01
+//! radius = 0.0                    # a sphere of this radius at the frame [m]; default 0
+//!
+//! [sensor]                        # a 6-axis F/T sensor (StateMsg::wrench)
+//! frame = "panda_hand_tcp"
 //! ```
 //!
 //! Every error names the file, the line (where the key is in the file)
@@ -61,6 +74,7 @@
 //! | `[controller_model]` | [`ControllerModelSection::validate`], the two models by `config/models.rs` |
 //! | `[controller]`, `[trajectory.*]` | their types, and building the controller once |
 //! | `[safety]` | [`crate::safety::settings::validate`] |
+//! | `[[environment.plane]]`, `[sensor]` | `config/environment.rs`, through [`crate::sim::Environment::new`] |
 //!
 //! Lines and keys come from [`crate::model::diag`], as for robot files.
 
@@ -73,9 +87,10 @@ use crate::control::{ControlError, Controller, ControllerConfig, Reference, buil
 use crate::dynamics::{self, Data};
 use crate::model::{Model, Payload};
 use crate::safety::{self, Safety};
-use crate::sim::PlantOptions;
+use crate::sim::{Environment, PlantOptions};
 use crate::trajectory::TrajectoryError;
 
+mod environment;
 mod error;
 mod experiment;
 mod models;
@@ -143,6 +158,11 @@ pub struct Experiment {
     pub out: Option<PathBuf>,
     /// `[safety]`: the plant's watchdog and safe mode.
     pub safety: Safety,
+    /// `[[environment.plane]]`: the contact planes (empty: free space),
+    /// with the warnings of their stability check.
+    pub environment: Environment,
+    /// `[sensor] frame`: index in the plant model's frames.
+    pub sensor_frame: Option<usize>,
 }
 
 impl Experiment {
@@ -184,6 +204,15 @@ impl Experiment {
         let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
         let safety = safety::settings::validate(raw.safety, &plant_model, &x.q0, period)
             .map_err(src.in_section("safety"))?;
+        let (environment, sensor_frame) = environment::validate(
+            &raw.environment,
+            raw.sensor.as_ref(),
+            &plant_model,
+            &x.q0,
+            &plant,
+            period,
+            &src,
+        )?;
         let exp = Experiment {
             path: path.to_path_buf(),
             text: text.to_string(),
@@ -205,6 +234,8 @@ impl Experiment {
             trajectory,
             out,
             safety,
+            environment,
+            sensor_frame,
         };
         exp.build_controller()
             .map_err(|e| exp.locate_build_error(e, &src))?;

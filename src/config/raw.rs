@@ -15,7 +15,7 @@ use crate::model::Payload;
 use crate::model::diag::TableFields;
 use crate::rt::{WaitStrategy, sched};
 use crate::safety::RawSafety;
-use crate::sim::{Integrator, PlantFriction, PlantLimits, PlantOptions};
+use crate::sim::{Integrator, PlaneConfig, PlantFriction, PlantLimits, PlantOptions};
 use crate::trajectory::{CartesianTrajectoryConfig, JointTrajectoryConfig};
 
 /// The tables whose errors serde reports on the whole table, and what
@@ -38,6 +38,25 @@ pub(super) struct RawFile {
     pub trajectory: RawTrajectory,
     #[serde(default)]
     pub safety: RawSafety,
+    #[serde(default)]
+    pub environment: RawEnvironment,
+    #[serde(default)]
+    pub sensor: Option<RawSensor>,
+}
+
+/// `[environment]`: the contact planes (`[[environment.plane]]`).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEnvironment {
+    #[serde(default)]
+    pub plane: Vec<PlaneConfig>,
+}
+
+/// `[sensor]`: a 6-axis force/torque sensor at a robot frame.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSensor {
+    pub frame: String,
 }
 
 /// `[experiment]`.

@@ -81,8 +81,11 @@ pub mod state_flags {
     pub const SATURATED: u32 = 1 << 1;
     /// Last state of the run: the controller should answer it and exit.
     pub const FINAL: u32 = 1 << 2;
+    /// [`StateMsg::wrench`](super::StateMsg::wrench) holds a force/torque
+    /// sensor reading (the experiment has a `[sensor]`).
+    pub const WRENCH_VALID: u32 = 1 << 3;
     /// All flags defined so far.
-    pub const ALL: u32 = SAFE_MODE | SATURATED | FINAL;
+    pub const ALL: u32 = SAFE_MODE | SATURATED | FINAL | WRENCH_VALID;
 }
 
 /// Flags of [`CommandMsg::flags`].
@@ -237,6 +240,12 @@ pub struct StateMsg {
     pub experiment_hash: u64,
     /// Handshake: `Model::fingerprint()` of the plant's model as loaded.
     pub model_fingerprint: u64,
+    /// The 6-axis force/torque sensor's reading `[F_x, F_y, F_z, M_x, M_y,
+    /// M_z]` [N, N m] at this state, in the sensor frame's axes with the
+    /// moment about its origin: the wrench the environment exerts on the
+    /// bodies beyond the sensor (`sim::ForceSensor`). Valid with
+    /// [`state_flags::WRENCH_VALID`], else zero.
+    pub wrench: [f64; 6],
 }
 
 impl StateMsg {
@@ -254,7 +263,15 @@ impl StateMsg {
             period_ns: 0,
             experiment_hash: 0,
             model_fingerprint: 0,
+            wrench: [0.0; 6],
         }
+    }
+
+    /// The sensor's wrench, if this state carries one
+    /// ([`state_flags::WRENCH_VALID`]).
+    pub fn sensor_wrench(&self) -> Option<[f64; 6]> {
+        self.has_flags(state_flags::WRENCH_VALID)
+            .then_some(self.wrench)
     }
 
     /// The handshake fields of this state.
@@ -534,8 +551,8 @@ mod tests {
 
     #[test]
     fn layout_is_fixed_and_padding_free() {
-        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8);
-        assert_eq!(size_of::<StateMsg>(), 344);
+        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8 + 6 * 8);
+        assert_eq!(size_of::<StateMsg>(), 392);
         assert_eq!(align_of::<StateMsg>(), 8);
         assert_eq!(offset_of!(StateMsg, seq), 0);
         assert_eq!(offset_of!(StateMsg, t_plant), 8);
@@ -548,6 +565,7 @@ mod tests {
         assert_eq!(offset_of!(StateMsg, period_ns), 320);
         assert_eq!(offset_of!(StateMsg, experiment_hash), 328);
         assert_eq!(offset_of!(StateMsg, model_fingerprint), 336);
+        assert_eq!(offset_of!(StateMsg, wrench), 344);
 
         assert_eq!(size_of::<CommandMsg>(), 384);
         assert_eq!(align_of::<CommandMsg>(), 8);
@@ -601,7 +619,7 @@ mod tests {
 
     #[test]
     fn flags_are_distinct_bits() {
-        assert_eq!(state_flags::ALL.count_ones(), 3);
+        assert_eq!(state_flags::ALL.count_ones(), 4);
         assert_eq!(command_flags::ALL.count_ones(), 6);
         let mut s = StateMsg::zeroed();
         assert!(!s.is_final());

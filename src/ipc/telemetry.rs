@@ -89,7 +89,7 @@ pub const NO_COMMAND: u64 = u64::MAX;
 ///
 /// `state.seq = k` is the state published at the end of the tick (state 0,
 /// published before the first tick, has all timing fields 0). Plain old
-/// data without padding (392 bytes).
+/// data without padding (608 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("torqueloop::PlantRecord")]
@@ -116,6 +116,68 @@ pub struct PlantRecord {
     /// [`events`](crate::safety::events) bits of this tick (safe-mode transitions and
     /// their reason, rejected commands, a dead controller).
     pub events: u32,
+    /// The true contact of every plane at the published state.
+    pub contact: ContactRecord,
+}
+
+/// Contact planes a [`ContactRecord`] has room for.
+pub const MAX_CONTACTS: usize = 4;
+
+/// The plant's true contact with each plane of its environment (in the
+/// order of `[[environment.plane]]`) at one state: what a simulation
+/// knows and a sensor does not. Plain old data without padding
+/// (168 bytes); the entries past `count` are zero.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("torqueloop::ContactRecord")]
+pub struct ContactRecord {
+    /// Number of planes (≤ [`MAX_CONTACTS`]).
+    pub count: u32,
+    /// Bit i: plane i is in contact (penetration > 0).
+    pub active: u32,
+    /// Force of plane i on the robot, world [N].
+    pub force: [[f64; 3]; MAX_CONTACTS],
+    /// Its normal component `F_n ≥ 0` [N].
+    pub normal_force: [f64; MAX_CONTACTS],
+    /// Penetration δ [m]; negative: the distance to the surface.
+    pub penetration: [f64; MAX_CONTACTS],
+}
+
+impl ContactRecord {
+    pub const fn zeroed() -> Self {
+        Self {
+            count: 0,
+            active: 0,
+            force: [[0.0; 3]; MAX_CONTACTS],
+            normal_force: [0.0; MAX_CONTACTS],
+            penetration: [0.0; MAX_CONTACTS],
+        }
+    }
+
+    /// The record of the plant's contact `states` (the first
+    /// [`MAX_CONTACTS`]). Allocation-free.
+    pub fn of(states: &[crate::sim::ContactState]) -> Self {
+        let mut r = Self::zeroed();
+        for (i, s) in states.iter().take(MAX_CONTACTS).enumerate() {
+            r.count += 1;
+            r.active |= (s.active as u32) << i;
+            r.force[i] = [s.force.x, s.force.y, s.force.z];
+            r.normal_force[i] = s.normal_force;
+            r.penetration[i] = s.penetration;
+        }
+        r
+    }
+
+    /// Plane i is in contact.
+    pub fn in_contact(&self, i: usize) -> bool {
+        i < MAX_CONTACTS && self.active & (1 << i) != 0
+    }
+}
+
+impl Default for ContactRecord {
+    fn default() -> Self {
+        Self::zeroed()
+    }
 }
 
 impl PlantRecord {
@@ -129,6 +191,7 @@ impl PlantRecord {
             answered_seq: NO_COMMAND,
             missed: 0,
             events: 0,
+            contact: ContactRecord::zeroed(),
         }
     }
 }

@@ -17,10 +17,11 @@ use serde::Serialize;
 use crate::config::Experiment;
 use crate::control::{self, ControlOutput, Controller};
 use crate::dynamics::{self, Data, ik::rotation_log};
+use crate::ipc::telemetry::ContactRecord;
 use crate::ipc::{CommandMsg, Handshake, StateMsg, command_flags, experiment_hash, state_flags};
 use crate::model::Model;
 use crate::safety::{Action, CommandVerdict, SafeModeReasons, Safety, SafetyState, Supervisor};
-use crate::sim::{Plant, PlantOptions, StepReport};
+use crate::sim::{Environment, Plant, PlantOptions, StepReport};
 
 /// The handshake a plant of `exp` publishes and a controller of `exp`
 /// expects: experiment name, rate, DOF and the fingerprint of the *plant's*
@@ -157,6 +158,10 @@ pub struct PlantSetup<'a> {
     /// Experiment name and control law, for the [`Summary`].
     pub experiment: &'a str,
     pub controller: &'a str,
+    /// Contact planes (empty: free space).
+    pub environment: &'a Environment,
+    /// The force/torque sensor's frame (index in the model's frames).
+    pub sensor_frame: Option<usize>,
 }
 
 impl<'a> PlantSetup<'a> {
@@ -171,6 +176,8 @@ impl<'a> PlantSetup<'a> {
             handshake: handshake_of(exp),
             experiment: &exp.name,
             controller: exp.controller.law(),
+            environment: &exp.environment,
+            sensor_frame: exp.sensor_frame,
         }
     }
 }
@@ -207,7 +214,8 @@ impl PlantCore {
         let n = model.dof();
         let fk = Data::new(&model);
         let safety = Supervisor::new(setup.safety, &model);
-        let plant = Plant::new(model, setup.options, setup.q0);
+        let plant = Plant::new(model, setup.options, setup.q0)
+            .with_environment(setup.environment.clone(), setup.sensor_frame);
         let mut core = Self {
             plant,
             period: setup.period,
@@ -224,6 +232,9 @@ impl PlantCore {
         };
         core.state.set_handshake(&setup.handshake);
         core.write_state(0);
+        if setup.sensor_frame.is_some() {
+            core.state.flags |= state_flags::WRENCH_VALID;
+        }
         core
     }
 
@@ -297,6 +308,7 @@ impl PlantCore {
         s.q[..n].copy_from_slice(self.plant.q.as_slice());
         s.qd[..n].copy_from_slice(self.plant.qd.as_slice());
         s.tau_applied[..n].copy_from_slice(self.plant.tau_applied.as_slice());
+        s.wrench = self.plant.sensor_wrench().unwrap_or([0.0; 6]);
     }
 
     /// State `tick` after a step: positions, flags, the counts.
@@ -310,8 +322,17 @@ impl PlantCore {
         if self.in_safe_mode() {
             flags |= state_flags::SAFE_MODE;
         }
+        if self.plant.sensor_wrench().is_some() {
+            flags |= state_flags::WRENCH_VALID;
+        }
         self.state.flags = flags;
         &self.state
+    }
+
+    /// The plant's true contact with each plane at the current state (for
+    /// its telemetry record). Allocation-free.
+    pub fn contact_record(&self) -> ContactRecord {
+        ContactRecord::of(self.plant.contacts())
     }
 
     /// The last [`tick`](Self::tick) had no command answering its state

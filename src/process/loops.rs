@@ -27,8 +27,8 @@ use thiserror::Error;
 use super::core::{ControllerCore, PlantCore, PlantSetup, Summary, handshake_of};
 use crate::config::{BuildError, ClockMode, Experiment};
 use crate::ipc::telemetry::{
-    ControllerRecord, DEFAULT_RING_CAPACITY, ForwarderStats, NO_COMMAND, Overflow, PlantRecord,
-    ReportMsg, TelemetryOptions, TelemetryPipe, report_kind,
+    ContactRecord, ControllerRecord, DEFAULT_RING_CAPACITY, ForwarderStats, NO_COMMAND, Overflow,
+    PlantRecord, ReportMsg, TelemetryOptions, TelemetryPipe, report_kind,
 };
 use crate::ipc::{
     CommandMsg, CommandPublisher, CommandSubscriber, Endpoint, Handshake, IpcError, Peer,
@@ -203,6 +203,9 @@ pub struct PlantTick<'a> {
     /// [`events`](crate::safety::events) bits of the
     /// tick ([`PlantCore::last_events`]).
     pub events: u32,
+    /// The true contact at the published state
+    /// ([`PlantCore::contact_record`]).
+    pub contact: ContactRecord,
 }
 
 impl PlantInstruments {
@@ -218,10 +221,11 @@ impl PlantInstruments {
     }
 
     /// Hand state 0 (published before the first tick) to the recorder.
-    pub fn initial(&mut self, state: &StateMsg) {
+    pub fn initial(&mut self, state: &StateMsg, contact: ContactRecord) {
         if let Some(p) = &mut self.pipe {
             p.push(PlantRecord {
                 state: *state,
+                contact,
                 ..PlantRecord::zeroed()
             });
         }
@@ -255,6 +259,7 @@ impl PlantInstruments {
                 answered_seq: t.applied.map_or(NO_COMMAND, |c| c.answers_seq),
                 missed: t.applied.is_none() as u32,
                 events: t.events,
+                contact: t.contact,
             });
         }
     }
@@ -569,7 +574,7 @@ impl PlantLoop {
                     self.deaths = self.monitor.deaths();
                     let mut s0 = *self.core.state();
                     s0.t_pub_ns = t_pub0;
-                    self.ins.initial(&s0);
+                    self.ins.initial(&s0, self.core.contact_record());
                     self.prev_pub = t_pub0;
                     Offer::Answered
                 }
@@ -659,6 +664,7 @@ impl PlantLoop {
             answered_pub_ns: self.prev_pub,
             realtime,
             events: self.core.last_events(),
+            contact: self.core.contact_record(),
         });
         self.prev_pub = s.t_pub_ns;
         Ok(if last { Flow::Stop } else { Flow::Continue })

@@ -764,6 +764,7 @@ pub fn record_lockstep_in_process(
         pe,
         &PlantRecord {
             state,
+            contact: plant.contact_record(),
             ..PlantRecord::zeroed()
         },
     )?;
@@ -811,6 +812,7 @@ pub fn record_lockstep_in_process(
                 answered_seq: if missed { NO_COMMAND } else { cmd.answers_seq },
                 missed: missed as u32,
                 events: plant.last_events(),
+                contact: plant.contact_record(),
             },
         )?;
         rec.tick()?;

@@ -2,12 +2,17 @@
 //! saturation and joint limits, integrated at a fixed step. One `step` is
 //! one plant tick (zero-order hold of the commanded torque over the period,
 //! optionally split into substeps); nothing here allocates after
-//! [`Plant::new`].
+//! [`Plant::new`]. An [`Environment`] of contact planes
+//! ([`Plant::with_environment`]) adds its `τ_ext = J_cᵀ F` at every
+//! integrator stage.
 
 use nalgebra::DVector;
 use serde::Deserialize;
 
+use super::contact::{ContactState, Environment, ForceSensor};
 use super::integrator::{Integrator, IntegratorWorkspace};
+use crate::dynamics::kinematics::{frame_world_placement, joint_kinematics};
+use crate::dynamics::spatial::Se3;
 use crate::dynamics::{self, Data};
 use crate::model::Model;
 
@@ -165,6 +170,15 @@ pub struct Plant {
     /// Per-joint stop stiffness K_i and damping D_i ([`PlantLimits`]).
     limit_k: DVector<f64>,
     limit_d: DVector<f64>,
+    /// Contact planes (empty: free space).
+    env: Environment,
+    /// Each plane's contact at the current state (after [`Plant::step`]).
+    contacts: Vec<ContactState>,
+    /// Scratch: the contact torques at the current state.
+    contact_tau: DVector<f64>,
+    sensor: Option<ForceSensor>,
+    /// The sensor frame's world pose at the current state.
+    sensor_pose: Se3,
 }
 
 impl Plant {
@@ -194,11 +208,75 @@ impl Plant {
             t: 0.0,
             friction: DVector::zeros(n),
             total: DVector::zeros(n),
+            env: Environment::empty(),
+            contacts: Vec::new(),
+            contact_tau: DVector::zeros(n),
+            sensor: None,
+            sensor_pose: Se3::IDENTITY,
             options: PlantOptions {
                 substeps: options.substeps.max(1),
                 ..options
             },
             model,
+        }
+    }
+
+    /// This plant in the environment `env` (its planes checked for this
+    /// model by [`Environment::new`]), with a force/torque sensor at the
+    /// frame `sensor` (an index of `Model::frames`) if given. Allocates
+    /// the per-plane buffers once; [`step`](Self::step) stays
+    /// allocation-free.
+    pub fn with_environment(mut self, env: Environment, sensor: Option<usize>) -> Self {
+        assert!(
+            env.planes
+                .iter()
+                .map(|p| p.frame)
+                .chain(sensor)
+                .all(|f| f < self.model.frames.len()),
+            "an environment or sensor frame is not a frame of the model"
+        );
+        self.contacts = vec![ContactState::default(); env.planes.len()];
+        self.sensor = sensor.map(|f| ForceSensor::new(&self.model, f, &env));
+        self.env = env;
+        self.refresh_contacts();
+        self
+    }
+
+    /// The contact planes.
+    pub fn environment(&self) -> &Environment {
+        &self.env
+    }
+
+    /// Each plane's contact at the current state (in the order of
+    /// [`Environment::planes`]).
+    pub fn contacts(&self) -> &[ContactState] {
+        &self.contacts
+    }
+
+    /// What the force/torque sensor reads at the current state (`[F; M]`
+    /// in its frame, see [`ForceSensor`]); `None` without a sensor.
+    pub fn sensor_wrench(&self) -> Option<[f64; 6]> {
+        self.sensor
+            .as_ref()
+            .map(|s| s.read(&self.contacts, &self.sensor_pose))
+    }
+
+    /// The contact states and the sensor pose at the current `(q, q̇)`.
+    fn refresh_contacts(&mut self) {
+        if self.env.is_empty() && self.sensor.is_none() {
+            return;
+        }
+        super::contact::contact_torque(
+            &self.env,
+            &mut self.data,
+            self.q.as_slice(),
+            self.qd.as_slice(),
+            self.contact_tau.as_mut_slice(),
+            &mut self.contacts,
+        );
+        if let Some(s) = &self.sensor {
+            frame_world_placement(&mut self.data, s.frame);
+            self.sensor_pose = self.data.o_m_f[s.frame];
         }
     }
 
@@ -255,6 +333,8 @@ impl Plant {
             total,
             limit_k,
             limit_d,
+            env,
+            contacts,
             ..
         } = self;
         for _ in 0..options.substeps {
@@ -273,11 +353,16 @@ impl Plant {
                     for i in 0..q.len() {
                         total[i] = tau_applied[i] + friction[i];
                     }
+                    if !env.is_empty() {
+                        joint_kinematics(data, q);
+                        env.apply(data, qd, total.as_mut_slice(), contacts);
+                    }
                     let a = dynamics::aba(model, data, q, qd, total.as_slice());
                     qdd.copy_from_slice(a.as_slice());
                 });
         }
         self.t += dt;
+        self.refresh_contacts();
         report
     }
 
