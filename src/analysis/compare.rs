@@ -143,6 +143,33 @@ pub fn table(runs: &[RunAnalysis]) -> Section {
             false,
         );
     }
+    if runs.iter().any(|r| r.contact.is_some()) {
+        type Get = fn(&super::contact::ContactFigures) -> Option<f64>;
+        for (label, g, integer) in [
+            (
+                "time in contact [s]",
+                (|c| Some(c.time_in_contact_s)) as Get,
+                false,
+            ),
+            ("mean contact force [N]", |c| c.contact_force_mean_n, false),
+            ("peak contact force [N]", |c| c.peak_contact_force_n, false),
+            ("contact losses", |c| Some(c.contact_losses as f64), true),
+            ("max penetration [m]", |c| c.penetration_max_m, false),
+            (
+                "energy injected in contact [J]",
+                |c| c.contact_energy_injected_j,
+                false,
+            ),
+            ("force RMS error [N]", |c| c.force_rms_error_n, false),
+            ("force max error [N]", |c| c.force_max_error_n, false),
+        ] {
+            row(
+                label.into(),
+                all(&|r| r.contact.as_ref().and_then(g)),
+                integer,
+            );
+        }
+    }
     for i in 0..joints {
         row(
             format!("RMS τ {} [N·m]", joint_name(i)),

@@ -28,6 +28,7 @@
 //! the PNG/SVG figures.
 
 pub mod compare;
+pub mod contact;
 pub mod limits;
 pub mod plots;
 pub mod report;
@@ -294,6 +295,8 @@ pub struct RunAnalysis {
     pub latency: Vec<LatencyRow>,
     /// The first [`run::MAX_EVENT_ROWS`] events.
     pub events: Vec<EventRow>,
+    /// Runs with contact planes (`/contact`): see [`contact`].
+    pub contact: Option<contact::ContactFigures>,
     #[serde(skip)]
     pub plot: PlotData,
 }
@@ -325,6 +328,8 @@ pub struct PlotData {
     pub path: Option<PathSeries>,
     /// Wake-up lateness [µs] per tick.
     pub lateness: Option<Series>,
+    /// Contact force, its reference and penetration.
+    pub contact: contact::ContactPlots,
 }
 
 /// Analyses the log at `path`. `progress(bytes_read, file_size)` is

@@ -7,6 +7,9 @@
 //!   plane of the motion (the circle figure);
 //! * `<stem>_effort`: τ vs time per joint with the effort limits;
 //! * `<stem>_lateness`: wake-up lateness vs time;
+//! * `<stem>_contact`: the normal contact force (and, for force laws, the
+//!   force along the reference against the reference) and the penetration
+//!   vs time;
 //! * `<stem>_latency_percentiles`: the latency distributions as
 //!   HdrHistogram percentile plots (log x-axis of 1/(1−p)).
 //!
@@ -197,6 +200,20 @@ pub fn write_all(run: &RunAnalysis, dir: &Path, stem: &str) -> Result<Vec<PlotFi
             },
             dir,
             &format!("{stem}_effort"),
+        )?);
+    }
+    if p.contact
+        .normal_force
+        .as_ref()
+        .is_some_and(|s| !s.is_empty())
+    {
+        out.extend(render(
+            &ContactForces {
+                run,
+                caption: &caption,
+            },
+            dir,
+            &format!("{stem}_contact"),
         )?);
     }
     if p.lateness.as_ref().is_some_and(|s| !s.is_empty()) {
@@ -727,6 +744,52 @@ impl Figure for Effort<'_> {
                 None => Vec::new(),
             };
             time_panel(area, &name, "τ [N·m]", &lines, &h, t)?;
+        }
+        Ok(())
+    }
+}
+
+struct ContactForces<'a> {
+    run: &'a RunAnalysis,
+    caption: &'a str,
+}
+
+impl Figure for ContactForces<'_> {
+    fn size(&self) -> (u32, u32) {
+        (1400, 60 + 2 * 340)
+    }
+    fn title(&self) -> String {
+        "Contact force and penetration".into()
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
+        let root = framed(root, &self.title(), self.caption)?;
+        let c = &self.run.plot.contact;
+        let mut lines = Vec::new();
+        if let Some(s) = &c.normal_force {
+            lines.push((
+                "F_n (all planes)".to_string(),
+                s,
+                ACT_COLOR,
+                Style::Envelope,
+            ));
+        }
+        if let Some(s) = &c.force_along_reference {
+            lines.push((
+                "f along the reference".to_string(),
+                s,
+                color(2),
+                Style::Thin,
+            ));
+        }
+        if let Some(s) = &c.force_reference {
+            lines.push(("reference |f_ref|".to_string(), s, REF_COLOR, Style::Dashed));
+        }
+        let t = union(lines.iter().map(|l| l.1)).0;
+        let panels = root.split_evenly((2, 1));
+        time_panel(&panels[0], "Contact force", "F [N]", &lines, &[], t)?;
+        if let Some(s) = &c.penetration {
+            let pen = vec![("max penetration".to_string(), s, color(3), Style::Envelope)];
+            time_panel(&panels[1], "Penetration", "δ [m]", &pen, &[], t)?;
         }
         Ok(())
     }

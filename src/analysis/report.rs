@@ -337,6 +337,9 @@ pub fn sections(run: &RunAnalysis) -> Vec<Section> {
         }
         out.push(t);
     }
+    if let Some(c) = &run.contact {
+        out.push(contact_section(c));
+    }
     if !run.latency.is_empty() {
         let mut t = Section::new(
             "Timing [µs]",
@@ -363,6 +366,79 @@ pub fn sections(run: &RunAnalysis) -> Vec<Section> {
         out.push(t);
     }
     out
+}
+
+/// The contact figures ([`super::contact`]).
+fn contact_section(c: &super::contact::ContactFigures) -> Section {
+    let mut t = Section::new(
+        format!("Contact ({} planes, {} samples)", c.planes, c.samples),
+        vec![String::new(), String::new()],
+    );
+    t.left_values = true;
+    let at = |v: Option<f64>, s: Option<f64>| match (v, s) {
+        (Some(v), Some(s)) => format!("{} (at {} s)", num(v), num(s)),
+        (v, _) => opt(v),
+    };
+    t.row(vec![
+        "time in contact [s]".into(),
+        format!(
+            "{} (first contact {})",
+            num(c.time_in_contact_s),
+            c.first_contact_s
+                .map_or("never".into(), |s| format!("at {} s", num(s)))
+        ),
+    ]);
+    t.row(vec![
+        "mean contact force [N]".into(),
+        opt(c.contact_force_mean_n),
+    ]);
+    t.row(vec![
+        "peak contact force [N]".into(),
+        at(c.peak_contact_force_n, c.peak_contact_force_time_s),
+    ]);
+    t.row(vec!["contact losses".into(), c.contact_losses.to_string()]);
+    t.row(vec!["max penetration [m]".into(), opt(c.penetration_max_m)]);
+    t.row(vec![
+        "energy injected in contact [J]".into(),
+        opt(c.contact_energy_injected_j),
+    ]);
+    if c.force_error_samples > 0 {
+        t.row(vec![
+            format!(
+                "force error RMS / max / steady [N] ({} ticks)",
+                c.force_error_samples
+            ),
+            format!(
+                "{} / {} / {}",
+                opt(c.force_rms_error_n),
+                opt(c.force_max_error_n),
+                opt(c.force_steady_error_n)
+            ),
+        ]);
+    }
+    t
+}
+
+/// The contact keys of the JSON object (null without `/contact`).
+fn contact_json(run: &RunAnalysis, m: &mut Map<String, Value>) {
+    let c = run.contact.as_ref();
+    let f = |g: fn(&super::contact::ContactFigures) -> Option<f64>| json!(c.and_then(g));
+    m.insert("contact_force_mean_n".into(), f(|c| c.contact_force_mean_n));
+    m.insert("peak_contact_force_n".into(), f(|c| c.peak_contact_force_n));
+    m.insert("contact_losses".into(), json!(c.map(|c| c.contact_losses)));
+    m.insert(
+        "time_in_contact_s".into(),
+        json!(c.map(|c| c.time_in_contact_s)),
+    );
+    m.insert("first_contact_s".into(), f(|c| c.first_contact_s));
+    m.insert("penetration_max_m".into(), f(|c| c.penetration_max_m));
+    m.insert(
+        "contact_energy_injected_j".into(),
+        f(|c| c.contact_energy_injected_j),
+    );
+    m.insert("force_rms_error_n".into(), f(|c| c.force_rms_error_n));
+    m.insert("force_max_error_n".into(), f(|c| c.force_max_error_n));
+    m.insert("force_steady_error_n".into(), f(|c| c.force_steady_error_n));
 }
 
 /// The table for people.
@@ -403,8 +479,12 @@ fn latency_obj(r: &LatencyRow) -> Value {
 /// `dropped_messages`, `safe_mode_events`, `joint_rms_error_rad`,
 /// `joint_max_error_rad`, `cartesian_rms_error_m`, `cartesian_max_error_m`
 /// (null for joint-space runs), `effort_rms`, `saturated_fraction`,
-/// `latency_us` (metric → `{p50, p90, p99, p999, max}`); more detail
-/// follows them (see docs/ANALYSIS.md).
+/// `latency_us` (metric → `{p50, p90, p99, p999, max}`); the contact
+/// figures `contact_force_mean_n`, `peak_contact_force_n`,
+/// `contact_losses`, `time_in_contact_s`, `penetration_max_m`,
+/// `contact_energy_injected_j`, `force_rms_error_n`, `force_max_error_n`,
+/// `force_steady_error_n` (null without contact); more detail follows
+/// them (see docs/ANALYSIS.md).
 pub fn json(run: &RunAnalysis) -> Value {
     let mut lat = Map::new();
     let mut lat_src = Map::new();
@@ -415,7 +495,7 @@ pub fn json(run: &RunAnalysis) -> Value {
     let j = run.joint.as_ref();
     let c = run.cartesian.as_ref();
     let empty: Vec<f64> = Vec::new();
-    json!({
+    let mut v = json!({
         "file": run.file,
         "duration_s": run.duration_s,
         "ticks": run.ticks,
@@ -455,7 +535,11 @@ pub fn json(run: &RunAnalysis) -> Value {
         "stopped_at_window_end": run.stopped_at_window_end,
         "truncated": run.truncated,
         "notes": run.notes,
-    })
+    });
+    if let Value::Object(m) = &mut v {
+        contact_json(run, m);
+    }
+    v
 }
 
 /// Path of `target` relative to `from_dir` when it lies below it, else as

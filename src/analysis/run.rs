@@ -293,6 +293,7 @@ pub(crate) struct RunAnalyzer<'a> {
     messages_in_window: u64,
     last_log_time: [u64; 9],
     done: bool,
+    contact: super::contact::ContactCollector,
 }
 
 impl<'a> RunAnalyzer<'a> {
@@ -342,6 +343,10 @@ impl<'a> RunAnalyzer<'a> {
             messages_in_window: 0,
             last_log_time: [0; 9],
             done: false,
+            contact: super::contact::ContactCollector::new(
+                opts.collect_plots.then_some(opts.plot_points),
+                opts.skip_transient_s,
+            ),
         }
     }
 
@@ -497,6 +502,11 @@ impl<'a> RunAnalyzer<'a> {
             return;
         }
         let tick = self.tick_of(m);
+        if topic == Topic::JointStates {
+            let period_s = self.period_ns.unwrap_or(0) as f64 * 1e-9;
+            self.contact
+                .joint_state(tick, period_s, &self.js.velocity, &self.js.effort);
+        }
         let Some(i) = self.slot(tick, n) else {
             return;
         };
@@ -841,6 +851,8 @@ impl<'a> RunAnalyzer<'a> {
             );
         }
         let latency = self.timing.rows(!windowed, self.opts.collect_plots);
+        let (contact, contact_plots) = self.contact.finish(period_ns as f64 * 1e-9, &mut notes);
+        plot.contact = contact_plots;
         let _ = self.messages_in_window;
         Ok(RunAnalysis {
             file,
@@ -878,6 +890,7 @@ impl<'a> RunAnalyzer<'a> {
             controller: self.controller,
             latency,
             events: self.events,
+            contact,
             plot,
         })
     }
@@ -930,6 +943,7 @@ impl LogVisitor for RunAnalyzer<'_> {
                 ));
                 None
             }
+            None if self.contact.channel(c) => None,
             None => {
                 self.other_channels.push(c.topic.clone());
                 None
@@ -946,6 +960,14 @@ impl LogVisitor for RunAnalyzer<'_> {
     }
 
     fn message(&mut self, m: &MessageRef<'_>) {
+        if self.contact.owns(m) {
+            if (self.from_ns..=self.to_ns).contains(&m.log_time) {
+                let tick = self.tick_of(m);
+                let t = tick as f64 * (self.period_ns.unwrap_or(0) as f64 * 1e-9);
+                self.contact.message(m, tick, t);
+            }
+            return;
+        }
         let Some(Some(topic)) = self.by_channel.get(m.channel_id as usize).copied() else {
             return;
         };

@@ -39,7 +39,7 @@ use mcap::McapError;
 use mcap::records::op;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use super::ros::{ControllerStatus, ControllerTiming, Event, Histogram, PlantTiming};
+use super::ros::{Contact, ControllerStatus, ControllerTiming, Event, Histogram, PlantTiming};
 
 /// Reading a log failed before anything useful could be read.
 #[derive(Debug, thiserror::Error)]
@@ -973,6 +973,66 @@ pub fn decode_pose(data: &[u8]) -> Result<PoseView, CdrViewError> {
     })
 }
 
+/// A `geometry_msgs/msg/WrenchStamped`: stamp and `[f; m]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WrenchView {
+    pub stamp_ns: u64,
+    pub wrench: [f64; 6],
+}
+
+pub fn decode_wrench(data: &[u8]) -> Result<WrenchView, CdrViewError> {
+    let mut c = Cdr::new(data)?;
+    let stamp_ns = c.stamp_ns()?;
+    c.str()?;
+    let mut w = [0.0; 6];
+    for v in &mut w {
+        *v = c.f64()?;
+    }
+    Ok(WrenchView {
+        stamp_ns,
+        wrench: w,
+    })
+}
+
+/// A `torqueloop_msgs/msg/Contact` ([`crate::log::ros::Contact`]).
+pub fn decode_contact(data: &[u8]) -> Result<Contact, CdrViewError> {
+    use crate::log::ros::{CONTACT_SLOTS, Vector3};
+    let mut c = Cdr::new(data)?;
+    let seq = c.u64()?;
+    let count = c.u32()?;
+    let active = c.u32()?;
+    let mut in_contact = [false; CONTACT_SLOTS];
+    for v in &mut in_contact {
+        *v = c.bool()?;
+    }
+    let mut arr = || -> Result<[f64; CONTACT_SLOTS], CdrViewError> {
+        let mut a = [0.0; CONTACT_SLOTS];
+        for v in &mut a {
+            *v = c.f64()?;
+        }
+        Ok(a)
+    };
+    let penetration = arr()?;
+    let normal_force = arr()?;
+    let mut force = [Vector3::default(); CONTACT_SLOTS];
+    for f in &mut force {
+        *f = Vector3 {
+            x: c.f64()?,
+            y: c.f64()?,
+            z: c.f64()?,
+        };
+    }
+    Ok(Contact {
+        seq,
+        count,
+        active,
+        in_contact,
+        penetration,
+        normal_force,
+        force,
+    })
+}
+
 pub fn decode_plant_timing(data: &[u8]) -> Result<PlantTiming, CdrViewError> {
     let mut c = Cdr::new(data)?;
     Ok(PlantTiming {
@@ -1180,6 +1240,40 @@ mod tests {
             decode_controller_status(&ros::encode(&s).unwrap()).unwrap(),
             s
         );
+        let w = ros::WrenchStamped {
+            header: Header {
+                stamp: Time::from_ns(7),
+                frame_id: "tcp".into(),
+            },
+            wrench: ros::Wrench {
+                force: ros::Vector3::from_array([1.0, -2.0, 3.0]),
+                torque: ros::Vector3::from_array([0.1, 0.2, -0.3]),
+            },
+        };
+        let v = decode_wrench(&ros::encode(&w).unwrap()).unwrap();
+        assert_eq!(
+            (v.stamp_ns, v.wrench),
+            (7, [1.0, -2.0, 3.0, 0.1, 0.2, -0.3])
+        );
+        let contact = ros::Contact {
+            seq: 3,
+            count: 2,
+            active: 1,
+            in_contact: [true, false, false, false],
+            penetration: [2e-3, -0.1, 0.0, 0.0],
+            normal_force: [20.0, 0.0, 0.0, 0.0],
+            force: [
+                ros::Vector3::from_array([0.5, 0.0, 20.0]),
+                ros::Vector3::default(),
+                ros::Vector3::default(),
+                ros::Vector3::default(),
+            ],
+        };
+        let b = ros::encode(&contact).unwrap();
+        assert_eq!(decode_contact(&b).unwrap(), contact);
+        for cut in 0..b.len() {
+            assert!(decode_contact(&b[..cut]).is_err());
+        }
         assert!(decode_plant_timing(b"\x02\x00\x00\x00").is_err());
         let e = Event {
             tick: 3,

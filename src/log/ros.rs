@@ -19,6 +19,9 @@
 //! | `/controller/status`       | torqueloop_msgs/msg/ControllerStatus |
 //! | `/events`                  | torqueloop_msgs/msg/Event            |
 //! | `/histograms`              | torqueloop_msgs/msg/Histogram        |
+//! | `/sensor/wrench`           | geometry_msgs/msg/WrenchStamped (the `[sensor]`'s reading, its frame) |
+//! | `/contact`                 | torqueloop_msgs/msg/Contact (true contact per plane) |
+//! | `/reference/wrench`        | geometry_msgs/msg/WrenchStamped (a force law's reference, world) |
 //!
 //! Time base: every message's `header.stamp` and MCAP log time is plant
 //! time (`seq · period` of the state it belongs to, from 0); MCAP publish
@@ -42,6 +45,9 @@ pub const TOPIC_CONTROLLER_TIMING: &str = "/timing/controller";
 pub const TOPIC_CONTROLLER_STATUS: &str = "/controller/status";
 pub const TOPIC_EVENTS: &str = "/events";
 pub const TOPIC_HISTOGRAMS: &str = "/histograms";
+pub const TOPIC_SENSOR_WRENCH: &str = "/sensor/wrench";
+pub const TOPIC_CONTACT: &str = "/contact";
+pub const TOPIC_REFERENCE_WRENCH: &str = "/reference/wrench";
 
 /// Frame id of poses (the model's world frame).
 pub const WORLD_FRAME: &str = "world";
@@ -102,8 +108,26 @@ pub fn schemas() -> Vec<(&'static str, String)> {
         (ControllerStatus::NAME, ControllerStatus::DEF.to_string()),
         (Event::NAME, Event::DEF.to_string()),
         (Histogram::NAME, Histogram::DEF.to_string()),
+        (
+            WrenchStamped::NAME,
+            with_deps(
+                "std_msgs/Header header\ngeometry_msgs/Wrench wrench\n",
+                &[
+                    header_deps[0],
+                    header_deps[1],
+                    (
+                        "geometry_msgs/Wrench",
+                        "geometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n",
+                    ),
+                    VECTOR3_DEP,
+                ],
+            ),
+        ),
+        (Contact::NAME, with_deps(Contact::DEF, &[VECTOR3_DEP])),
     ]
 }
+
+const VECTOR3_DEP: (&str, &str) = ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
 
 /// `builtin_interfaces/Time`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -195,6 +219,85 @@ pub struct PoseStamped {
 
 impl PoseStamped {
     pub const NAME: &'static str = "geometry_msgs/msg/PoseStamped";
+}
+
+/// `geometry_msgs/Vector3`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Vector3 {
+    pub fn from_array(v: [f64; 3]) -> Self {
+        Self {
+            x: v[0],
+            y: v[1],
+            z: v[2],
+        }
+    }
+}
+
+/// `geometry_msgs/Wrench`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Wrench {
+    pub force: Vector3,
+    pub torque: Vector3,
+}
+
+/// `geometry_msgs/msg/WrenchStamped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WrenchStamped {
+    pub header: Header,
+    pub wrench: Wrench,
+}
+
+impl WrenchStamped {
+    pub const NAME: &'static str = "geometry_msgs/msg/WrenchStamped";
+}
+
+/// Contact planes a [`Contact`] message has room for (the telemetry's).
+pub const CONTACT_SLOTS: usize = crate::ipc::telemetry::MAX_CONTACTS;
+
+/// `torqueloop_msgs/msg/Contact`: the plant's true contact with each
+/// plane of the experiment's `[[environment.plane]]` at one state (what a
+/// simulation knows and a sensor does not). Fixed size, no strings: the
+/// planes' touching frames are in the run metadata (`contact_frames`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Contact {
+    /// The state's sequence number.
+    pub seq: u64,
+    /// Planes (the first `count` entries are valid).
+    pub count: u32,
+    /// Bit i: plane i in contact.
+    pub active: u32,
+    pub in_contact: [bool; CONTACT_SLOTS],
+    /// Penetration δ [m]; negative: the distance to the surface.
+    pub penetration: [f64; CONTACT_SLOTS],
+    /// Normal force F_n ≥ 0 [N].
+    pub normal_force: [f64; CONTACT_SLOTS],
+    /// Force of the plane on the robot, world [N].
+    pub force: [Vector3; CONTACT_SLOTS],
+}
+
+impl Contact {
+    pub const NAME: &'static str = "torqueloop_msgs/msg/Contact";
+    const DEF: &'static str = "\
+# The plant's true contact with the planes of [[environment.plane]] (file
+# order; the first `count` entries are valid) at one state.
+uint64 seq
+uint32 count
+# bit i: plane i in contact
+uint32 active
+bool[4] in_contact
+# penetration [m]; negative: the distance to the surface
+float64[4] penetration
+# normal force F_n >= 0 [N]
+float64[4] normal_force
+# force of the plane on the robot, world [N]
+geometry_msgs/Vector3[4] force
+";
 }
 
 /// `torqueloop_msgs/msg/PlantTiming`: one plant tick.
@@ -494,12 +597,50 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(decode::<Event>(&encode(&e).unwrap()).unwrap(), e);
+        let w = WrenchStamped {
+            header: Header {
+                stamp: Time::from_ns(3),
+                frame_id: "tcp".into(),
+            },
+            wrench: Wrench {
+                force: Vector3::from_array([1.0, 2.0, 3.0]),
+                torque: Vector3::from_array([4.0, 5.0, 6.0]),
+            },
+        };
+        assert_eq!(decode::<WrenchStamped>(&encode(&w).unwrap()).unwrap(), w);
+        let c = Contact {
+            seq: 9,
+            count: 2,
+            active: 2,
+            in_contact: [false, true, false, false],
+            penetration: [-0.1, 1e-3, 0.0, 0.0],
+            normal_force: [0.0, 10.0, 0.0, 0.0],
+            force: [
+                Vector3::default(),
+                Vector3::from_array([0.0, 1.0, 10.0]),
+                Vector3::default(),
+                Vector3::default(),
+            ],
+        };
+        let b = encode(&c).unwrap();
+        // fixed arrays carry no length: 4 + 8 + 4 + 4 + 4 bools, then the
+        // doubles aligned to 8 (from the end of the encapsulation header)
+        assert_eq!(b.len(), 4 + 8 + 4 + 4 + 4 + 4 + (4 + 4 + 12) * 8);
+        assert_eq!(decode::<Contact>(&b).unwrap(), c);
     }
 
     #[test]
     fn schemas_name_every_dependency() {
         let s = schemas();
-        assert_eq!(s.len(), 7);
+        assert_eq!(s.len(), 9);
+        let w = &s.iter().find(|(n, _)| *n == WrenchStamped::NAME).unwrap().1;
+        assert!(
+            w.contains("MSG: geometry_msgs/Wrench\n") && w.contains("MSG: geometry_msgs/Vector3\n")
+        );
+        let c = &s.iter().find(|(n, _)| *n == Contact::NAME).unwrap().1;
+        assert!(
+            c.contains("float64[4] normal_force") && c.contains("MSG: geometry_msgs/Vector3\n")
+        );
         let js = &s.iter().find(|(n, _)| *n == JointState::NAME).unwrap().1;
         assert!(js.contains("MSG: std_msgs/Header") && js.contains("MSG: builtin_interfaces/Time"));
         let ps = &s.iter().find(|(n, _)| *n == PoseStamped::NAME).unwrap().1;

@@ -61,6 +61,9 @@ struct Channels {
     controller_status: u16,
     events: u16,
     histograms: u16,
+    sensor_wrench: u16,
+    contact: u16,
+    reference_wrench: u16,
 }
 
 /// Messages written per topic.
@@ -82,6 +85,10 @@ pub struct McapLog<W: Write + Seek> {
     counts: WrittenCounts,
     event_seq: u32,
     histogram_seq: u32,
+    /// `/sensor/wrench` and `/reference/wrench` (reused; the frame ids set
+    /// by [`McapLog::set_sensor_frame`] and `world`).
+    wrench: WrenchStamped,
+    reference_wrench: WrenchStamped,
 }
 
 impl McapLog<BufWriter<File>> {
@@ -128,6 +135,9 @@ impl<W: Write + Seek> McapLog<W> {
             controller_status: channel(TOPIC_CONTROLLER_STATUS, ControllerStatus::NAME)?,
             events: channel(TOPIC_EVENTS, Event::NAME)?,
             histograms: channel(TOPIC_HISTOGRAMS, Histogram::NAME)?,
+            sensor_wrench: channel(TOPIC_SENSOR_WRENCH, WrenchStamped::NAME)?,
+            contact: channel(TOPIC_CONTACT, Contact::NAME)?,
+            reference_wrench: channel(TOPIC_REFERENCE_WRENCH, WrenchStamped::NAME)?,
         };
         let js = JointState {
             name: info.joint_names.clone(),
@@ -150,7 +160,86 @@ impl<W: Write + Seek> McapLog<W> {
             counts: WrittenCounts::default(),
             event_seq: 0,
             histogram_seq: 0,
+            wrench: WrenchStamped::default(),
+            reference_wrench: WrenchStamped {
+                header: Header {
+                    stamp: Time::default(),
+                    frame_id: WORLD_FRAME.to_string(),
+                },
+                wrench: Wrench::default(),
+            },
         })
+    }
+
+    /// The frame id of `/sensor/wrench` (the `[sensor]` frame's name).
+    pub fn set_sensor_frame(&mut self, frame: &str) {
+        self.wrench.header.frame_id = frame.to_string();
+    }
+
+    fn put_wrench(
+        &mut self,
+        reference: bool,
+        seq: u64,
+        publish: u64,
+        w: &[f64; 6],
+    ) -> Result<(), LogError> {
+        let t = self.log_time(seq);
+        let (channel, topic) = match reference {
+            false => (self.ch.sensor_wrench, TOPIC_SENSOR_WRENCH),
+            true => (self.ch.reference_wrench, TOPIC_REFERENCE_WRENCH),
+        };
+        let buf = match reference {
+            false => &mut self.wrench,
+            true => &mut self.reference_wrench,
+        };
+        buf.header.stamp = Time::from_ns(t);
+        buf.wrench = Wrench {
+            force: Vector3::from_array([w[0], w[1], w[2]]),
+            torque: Vector3::from_array([w[3], w[4], w[5]]),
+        };
+        let msg = std::mem::take(buf);
+        let r = self.put(channel, topic, seq, t, publish, &msg);
+        match reference {
+            false => self.wrench = msg,
+            true => self.reference_wrench = msg,
+        }
+        r
+    }
+
+    /// A force law's wrench reference answering state `seq`: `/reference/wrench`,
+    /// world axes, `[f; m]` the tool is to exert on the environment
+    /// (`ControllerRecord::force_ref` of the force-controlled laws).
+    pub fn write_force_reference(
+        &mut self,
+        seq: u64,
+        publish: u64,
+        wrench: &[f64; 6],
+    ) -> Result<(), LogError> {
+        self.put_wrench(true, seq, publish, wrench)
+    }
+
+    /// `/sensor/wrench` (states with a sensor reading) and `/contact`
+    /// (runs with contact planes) of a plant record.
+    fn write_contact(&mut self, rec: &PlantRecord) -> Result<(), LogError> {
+        let s = &rec.state;
+        if let Some(w) = s.sensor_wrench() {
+            self.put_wrench(false, s.seq, s.t_pub_ns, &w)?;
+        }
+        let c = &rec.contact;
+        if c.count > 0 {
+            let msg = Contact {
+                seq: s.seq,
+                count: c.count,
+                active: c.active,
+                in_contact: std::array::from_fn(|i| c.in_contact(i)),
+                penetration: c.penetration,
+                normal_force: c.normal_force,
+                force: c.force.map(Vector3::from_array),
+            };
+            let t = self.log_time(s.seq);
+            self.put(self.ch.contact, TOPIC_CONTACT, s.seq, t, s.t_pub_ns, &msg)?;
+        }
+        Ok(())
     }
 
     fn log_time(&self, seq: u64) -> u64 {
@@ -273,7 +362,7 @@ impl<W: Write + Seek> McapLog<W> {
                 &timing,
             )?;
         }
-        Ok(())
+        self.write_contact(rec)
     }
 
     /// One controller record: `/reference/joint_states`,

@@ -220,6 +220,30 @@ pub fn hgrm_path(out: &Path, source: &str, metric: &str) -> PathBuf {
     out.with_file_name(format!("{stem}.{source}.{metric}.hgrm"))
 }
 
+/// The contact planes' touching frames (`contact_frames`, comma-separated,
+/// plane order) and the sensor frame (`sensor_frame`, also the frame id of
+/// `/sensor/wrench`) of `exp`, when it has them.
+fn contact_metadata<W: std::io::Write + std::io::Seek>(
+    exp: &Experiment,
+    log: &mut McapLog<W>,
+    run: &mut BTreeMap<String, String>,
+) {
+    let frames = &exp.plant_model.frames;
+    if !exp.environment.is_empty() {
+        let names: Vec<&str> = exp
+            .environment
+            .planes
+            .iter()
+            .map(|p| frames[p.frame].name.as_str())
+            .collect();
+        run.insert("contact_frames".into(), names.join(","));
+    }
+    if let Some(f) = exp.sensor_frame {
+        run.insert("sensor_frame".into(), frames[f].name.clone());
+        log.set_sensor_frame(&frames[f].name);
+    }
+}
+
 impl Recorder {
     /// Create the log at `out` for `exp` and write its metadata and
     /// attachments.
@@ -260,6 +284,7 @@ impl Recorder {
             .to_string(),
         );
         run.insert("start_monotonic_ns".into(), t0.to_string());
+        contact_metadata(exp, &mut log, &mut run);
         log.metadata("torqueloop.run", run)?;
         log.metadata(
             "torqueloop.experiment_config",
