@@ -349,3 +349,99 @@ fn sweep_of_stiffness_and_rate_matches_the_stability_criterion() {
     );
     assert!(checked > 150, "{checked}");
 }
+
+/// A planar 2R held by PD + gravity at a posture beyond a wall: it moves
+/// into the wall and presses. Recorded in process and analysed; the
+/// figures must be what the plant itself saw tick by tick.
+#[test]
+fn a_recorded_contact_run_is_analysed_as_the_plant_saw_it() {
+    use torqueloop::analysis::{AnalyzeOptions, analyze_file, report};
+    use torqueloop::config::{Experiment, Overrides};
+    use torqueloop::process::recorder::record_lockstep_in_process;
+    use torqueloop::process::{ControllerCore, PlantCore, PlantSetup};
+
+    let text = r#"[experiment]
+name = "contact_e2e"
+robot = "robots/planar2r.toml"
+rate_hz = 1000.0
+duration = 1.5
+clock = "lockstep"
+q0 = [0.0, 1.5]
+
+[controller]
+law = "pd_gravity"
+kp = 60.0
+
+[trajectory.joint]
+type = "hold"
+q = [0.0, 1.2]
+
+[[environment.plane]]
+frame = "tip"
+point = [0.56, 0.0, 0.0]
+normal = [-1.0, 0.0, 0.0]
+stiffness = 2.0e4
+damping = 20.0
+friction = 0.2
+
+[sensor]
+frame = "tip"
+"#;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/contact_e2e.toml");
+    let exp =
+        Experiment::from_str(text, &path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    // the truth, tick by tick, from the same deterministic loop
+    let mut plant = PlantCore::new(&PlantSetup::of(&exp), 0.0);
+    let mut ctrl = ControllerCore::new(exp.build_controller().unwrap());
+    let (mut ticks, mut losses, mut peak, mut pen, mut was) = (0u64, 0u64, 0.0f64, 0.0f64, false);
+    let mut sum = 0.0;
+    let mut sensor_ok = true;
+    for _ in 0..exp.ticks {
+        let cmd = *ctrl.answer(plant.state(), 0);
+        plant.tick(Some(&cmd));
+        let c = plant.contact_record();
+        let active = c.active != 0;
+        if active {
+            ticks += 1;
+            sum += c.normal_force[0];
+            peak = peak.max(c.normal_force[0]);
+            pen = pen.max(c.penetration[0]);
+        } else if was {
+            losses += 1;
+        }
+        was = active;
+        // the sensor at the tip reads the wall's force, rotated into the tip
+        let s = plant.state().sensor_wrench().expect("a sensor");
+        let f = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+        let g = c.force[0];
+        sensor_ok &= (f - (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()).abs() < 1e-9;
+    }
+    assert!(sensor_ok, "the sensor reads the contact force's magnitude");
+    assert!(ticks > 500, "in contact for {ticks} ticks");
+    assert!(peak > 0.0 && pen > 0.0);
+
+    let dir = std::env::temp_dir().join(format!("torqueloop-contact-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("contact.mcap");
+    record_lockstep_in_process(&exp, &log, 0.0).unwrap();
+    let opts = AnalyzeOptions::default();
+    let a = analyze_file(&log, &opts, &mut |_, _| {}).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    let c = a.contact.as_ref().expect("contact figures");
+    let t = exp.period();
+    assert!(
+        (c.time_in_contact_s - ticks as f64 * t).abs() < 1e-9,
+        "{c:?}"
+    );
+    assert_eq!(c.contact_losses, losses);
+    assert_eq!(c.peak_contact_force_n, Some(peak));
+    assert_eq!(c.penetration_max_m, Some(pen));
+    let mean = sum / ticks as f64;
+    assert!((c.contact_force_mean_n.unwrap() - mean).abs() < 1e-9 * mean);
+    assert!(c.contact_energy_injected_j.is_some_and(f64::is_finite));
+    // a force law's reference is not in this run
+    assert_eq!(c.force_error_samples, 0);
+    let j = report::json(&a);
+    assert_eq!(j["contact_losses"], serde_json::json!(losses));
+    assert!(j["force_rms_error_n"].is_null());
+}

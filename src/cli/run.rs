@@ -219,6 +219,10 @@ pub const RECORDER_WAIT_S: u64 = 10;
 /// `torqueloop plant`.
 pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
+    exp.environment
+        .warnings
+        .iter()
+        .for_each(|w| eprintln!("plant: warning: {w}"));
     if args.inject.inject_nan_after.is_some() {
         return bad_input("--inject-nan-after is a controller option");
     }
