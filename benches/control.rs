@@ -1,6 +1,8 @@
 //! Per-tick cost of each shipped experiment's controller
 //! (`ControllerCore::answer`: control law + command packing, no IPC) and of
-//! one plant tick. Run: `cargo bench --bench control`.
+//! one plant tick; and the plant's step with contact active against the
+//! same step in free space (`plant_step/*`). Run: `cargo bench --bench
+//! control`.
 
 use std::hint::black_box;
 
@@ -51,6 +53,82 @@ fn benches(c: &mut Criterion) {
                     black_box(p.tick(Some(&c)).q[0])
                 },
                 criterion::BatchSize::LargeInput,
+            )
+        });
+    }
+    g.finish();
+    contact(c);
+}
+
+/// `sim::Plant::step` (RK4, 1 kHz) of the Panda pressing a table under
+/// its own weight (the tool 1 mm above a floor, zero torque, after 300
+/// steps it rests on it; with friction), one contact plane and four
+/// (the floor and three planes out of reach), against the same state
+/// without an environment, and the sensor reading.
+fn contact(c: &mut Criterion) {
+    use torqueloop::dynamics::{self, Data};
+    use torqueloop::sim::{Environment, PlaneConfig, Plant, PlantOptions};
+    let model = common::robot("panda");
+    let q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
+    let mut d = Data::new(&model);
+    dynamics::forward_kinematics(&model, &mut d, &q0);
+    let ee = d.o_m_f[model.ee_frame].trans;
+    let frame = model.frames[model.ee_frame].name.clone();
+    let plane = |normal: [f64; 3], point: [f64; 3]| PlaneConfig {
+        frame: frame.clone(),
+        point,
+        normal,
+        stiffness: 1e4,
+        damping: 30.0,
+        friction: 0.3,
+        slip_velocity: 0.01,
+        radius: 0.0,
+    };
+    let floor = plane([0.0, 0.0, 1.0], [ee.x, ee.y, ee.z - 1e-3]);
+    let far = [
+        plane([-1.0, 0.0, 0.0], [ee.x + 1.0, 0.0, 0.0]),
+        plane([1.0, 0.0, 0.0], [ee.x - 1.0, 0.0, 0.0]),
+        plane([0.0, -1.0, 0.0], [0.0, ee.y + 1.0, 0.0]),
+    ];
+    let opts = PlantOptions::default();
+    let h = 1e-3;
+    let with = |planes: &[PlaneConfig], sensor: bool| {
+        let env = Environment::new(&model, planes, &q0, opts.integrator, h)
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        Plant::new(model.clone(), opts, &q0).with_environment(env, sensor.then_some(model.ee_frame))
+    };
+    let tau = [0.0; 7];
+    let mut one = with(std::slice::from_ref(&floor), false);
+    for _ in 0..300 {
+        one.step(&tau, h);
+    }
+    assert!(one.contacts()[0].active, "the tool rests on the floor");
+    let settle = |mut p: Plant| {
+        p.q.copy_from(&one.q);
+        p.qd.copy_from(&one.qd);
+        p
+    };
+    let mut four_planes = vec![floor.clone()];
+    four_planes.extend(far.iter().cloned());
+    let cases = [
+        ("free", settle(Plant::new(model.clone(), opts, &q0))),
+        ("one_plane", one.clone()),
+        (
+            "one_plane_sensor",
+            settle(with(std::slice::from_ref(&floor), true)),
+        ),
+        ("four_planes", settle(with(&four_planes, false))),
+    ];
+    let mut g = c.benchmark_group("plant_step");
+    for (name, plant) in cases {
+        g.bench_function(format!("panda_rk4/{name}"), |b| {
+            b.iter_batched_ref(
+                || plant.clone(),
+                |p| {
+                    p.step(black_box(&tau), h);
+                    black_box(p.q[0] + p.sensor_wrench().map_or(0.0, |w| w[2]))
+                },
+                criterion::BatchSize::SmallInput,
             )
         });
     }

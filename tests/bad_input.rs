@@ -33,6 +33,22 @@ kp = 100.0
 type = "hold"
 "#;
 
+/// A contact plane 25 mm beyond the planar 2R's tip at `q0` (x = 0.535),
+/// appended to [`EXP`] by the `[[environment.plane]]` cases.
+const PLANE: &str = r#"
+[[environment.plane]]
+frame = "tip"
+point = [0.56, 0.0, 0.0]
+normal = [-1.0, 0.0, 0.0]
+stiffness = 1.0e4
+damping = 30.0
+"#;
+
+fn plane_with(from: &str, to: &str) -> String {
+    assert!(PLANE.contains(from), "PLANE lacks {from:?}");
+    format!("{EXP}{}", PLANE.replacen(from, to, 1))
+}
+
 /// A valid standard-DH planar arm every `dh` case edits.
 const DH: &str = r#"[robot]
 name = "dh2"
@@ -503,6 +519,90 @@ fn cases() -> Vec<Case> {
             Some("watchdog ="),
             "safety.watchdog",
             &["unknown field `watchdog`", "`watchdog_ticks`"],
+        ),
+        // ---- [[environment.plane]], [sensor]
+        exp(
+            "contact plane with a zero normal",
+            plane_with("normal = [-1.0, 0.0, 0.0]", "normal = [0.0, 0.0, 0.0]"),
+            Some("normal ="),
+            "environment.plane[0].normal",
+            &["must be a unit vector", "has length 0"],
+        ),
+        exp(
+            "contact plane with a non-unit normal",
+            plane_with("normal = [-1.0, 0.0, 0.0]", "normal = [-2.0, 0.0, 0.0]"),
+            Some("normal ="),
+            "environment.plane[0].normal",
+            &["must be a unit vector", "has length 2"],
+        ),
+        exp(
+            "contact plane with a negative stiffness",
+            plane_with("stiffness = 1.0e4", "stiffness = -1.0e4"),
+            Some("stiffness ="),
+            "environment.plane[0].stiffness",
+            &["must be a finite number > 0 [N/m]"],
+        ),
+        exp(
+            "contact plane with a negative damping",
+            plane_with("damping = 30.0", "damping = -30.0"),
+            Some("damping = -30"),
+            "environment.plane[0].damping",
+            &["must be a finite number ≥ 0 [N s/m]"],
+        ),
+        exp(
+            "contact plane touched by an unknown frame",
+            plane_with("frame = \"tip\"", "frame = \"elbow\""),
+            Some("frame = \"elbow\""),
+            "environment.plane[0].frame",
+            &["unknown frame \"elbow\"", "known frames: "],
+        ),
+        exp(
+            "robot starting inside a contact plane",
+            plane_with("point = [0.56, 0.0, 0.0]", "point = [0.5, 0.0, 0.0]"),
+            Some("point ="),
+            "environment.plane[0].point",
+            &["mm inside the plane at q0", "start the robot outside"],
+        ),
+        exp(
+            "contact too stiff for the step",
+            plane_with("stiffness = 1.0e4", "stiffness = 1.0e9"),
+            Some("stiffness ="),
+            "environment.plane[0].stiffness",
+            &[
+                "unstable",
+                "effective mass",
+                "ω h = √(k/m) h = ",
+                "ρ = ",
+                "plant.substeps",
+            ],
+        ),
+        exp(
+            "wrong type: contact stiffness is a string",
+            plane_with("stiffness = 1.0e4", "stiffness = \"soft\""),
+            Some("stiffness ="),
+            "environment.plane[0].stiffness",
+            &["invalid type", "expected f64"],
+        ),
+        exp(
+            "unknown key in a contact plane",
+            plane_with("damping = 30.0", "damping = 30.0\nstiction = 1.0"),
+            Some("stiction"),
+            "environment.plane[0].stiction",
+            &["unknown field `stiction`", "expected one of", "`stiffness`"],
+        ),
+        exp(
+            "more contact planes than the telemetry carries",
+            format!("{EXP}{}", PLANE.repeat(5)),
+            Some("[[environment.plane]]"),
+            "environment.plane",
+            &["5 contact planes", "at most 4"],
+        ),
+        exp(
+            "force/torque sensor at an unknown frame",
+            format!("{EXP}\n[sensor]\nframe = \"wrist\"\n"),
+            Some("frame = \"wrist\""),
+            "sensor.frame",
+            &["unknown frame \"wrist\"", "known frames: "],
         ),
         // ---- TOML syntax
         exp(
