@@ -69,7 +69,17 @@ fn contact(c: &mut Criterion) {
     use torqueloop::dynamics::{self, Data};
     use torqueloop::sim::{Environment, PlaneConfig, Plant, PlantOptions};
     let model = common::robot("panda");
-    let q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+    // the Panda's ready pose (configs/panda_opspace_circle.toml)
+    let q0 = [
+        0.0,
+        -FRAC_PI_4,
+        0.0,
+        -3.0 * FRAC_PI_4,
+        0.0,
+        FRAC_PI_2,
+        FRAC_PI_4,
+    ];
     let mut d = Data::new(&model);
     dynamics::forward_kinematics(&model, &mut d, &q0);
     let ee = d.o_m_f[model.ee_frame].trans;

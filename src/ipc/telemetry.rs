@@ -1054,6 +1054,39 @@ fn drain_batches<R: LogRecord>(
 mod tests {
     use super::*;
 
+    #[test]
+    fn contact_record_layout_and_contents() {
+        use core::mem::{offset_of, size_of};
+        assert_eq!(size_of::<ContactRecord>(), 8 + 5 * 8 * MAX_CONTACTS);
+        assert_eq!(size_of::<ContactRecord>(), 168);
+        assert_eq!(offset_of!(ContactRecord, force), 8);
+        assert_eq!(size_of::<PlantRecord>(), size_of::<StateMsg>() + 48 + 168);
+        assert_eq!(size_of::<PlantRecord>(), 608);
+        assert_eq!(offset_of!(PlantRecord, contact), 440);
+        let s = |active, f: f64| crate::sim::ContactState {
+            active,
+            penetration: if active { 1e-3 } else { -0.1 },
+            force: nalgebra::Vector3::new(0.0, 0.0, f),
+            normal_force: f,
+            point: nalgebra::Vector3::zeros(),
+        };
+        // more planes than slots: the first MAX_CONTACTS are kept
+        let states = [
+            s(false, 0.0),
+            s(true, 5.0),
+            s(true, 2.0),
+            s(false, 0.0),
+            s(true, 9.0),
+        ];
+        let r = ContactRecord::of(&states);
+        assert_eq!((r.count, r.active), (4, 0b0110));
+        assert!(r.in_contact(1) && !r.in_contact(0) && !r.in_contact(9));
+        assert_eq!(r.normal_force, [0.0, 5.0, 2.0, 0.0]);
+        assert_eq!(r.force[1], [0.0, 0.0, 5.0]);
+        assert_eq!(r.penetration[0], -0.1);
+        assert_eq!(ContactRecord::of(&[]), ContactRecord::zeroed());
+    }
+
     fn name(tag: &str) -> String {
         format!("telemetry_{tag}_{}", std::process::id())
     }
