@@ -40,6 +40,11 @@
 //! [`Environment::new`] refuses `ρ > 1` with the numbers and warns when
 //! `ω h > 1` (fewer than 2π steps per contact period: the bounce is
 //! resolved poorly, RK4 dissipates energy that the physics would not).
+//! Not checked: the regularised friction is, while sticking, a tangential
+//! damper of slope `μ F_n / ε`, stable for RK4 while
+//! `h μ F_n / (ε m_t) ≲ 2.79` (`m_t` the tangential effective mass) —
+//! `F_n` is not known before the run; raise `slip_velocity` if a sliding
+//! contact chatters.
 
 use nalgebra::{Matrix2, Vector3};
 use serde::Deserialize;
