@@ -60,11 +60,12 @@ fn benches(c: &mut Criterion) {
     contact(c);
 }
 
-/// `sim::Plant::step` (RK4, 1 kHz) of the Panda pressing a table under
-/// its own weight (the tool 1 mm above a floor, zero torque, after 300
-/// steps it rests on it; with friction), one contact plane and four
-/// (the floor and three planes out of reach), against the same state
-/// without an environment, and the sensor reading.
+/// `sim::Plant::step` (RK4, 1 kHz) of the Panda pressing a table (the
+/// tool starts 1 mm above a floor and is pushed down by 20 N on top of
+/// gravity compensation, `τ = g(q₀) + J(q₀)ᵀ f`, until it touches; with
+/// friction on the floor), one contact plane and four (the floor and three
+/// planes out of reach), against the same state without an environment,
+/// and with the sensor reading.
 fn contact(c: &mut Criterion) {
     use torqueloop::dynamics::{self, Data};
     use torqueloop::sim::{Environment, PlaneConfig, Plant, PlantOptions};
@@ -107,12 +108,30 @@ fn contact(c: &mut Criterion) {
             .unwrap_or_else(|e| panic!("{e:?}"));
         Plant::new(model.clone(), opts, &q0).with_environment(env, sensor.then_some(model.ee_frame))
     };
-    let tau = [0.0; 7];
     let mut one = with(std::slice::from_ref(&floor), false);
-    for _ in 0..300 {
+    let mut tau = [0.0; 7];
+    one.gravity_torque(&mut tau);
+    dynamics::frame_jacobian(
+        &model,
+        &mut d,
+        &q0,
+        model.ee_frame,
+        dynamics::ReferenceFrame::LocalWorldAligned,
+    );
+    for (i, t) in tau.iter_mut().enumerate() {
+        *t -= 20.0 * d.jacobian[(2, i)];
+    }
+    for _ in 0..2000 {
+        one.step(&tau, h);
+        if one.contacts()[0].active && one.contacts()[0].normal_force > 1.0 {
+            break;
+        }
+    }
+    // pressing for a while
+    for _ in 0..50 {
         one.step(&tau, h);
     }
-    assert!(one.contacts()[0].active, "the tool rests on the floor");
+    assert!(one.contacts()[0].active, "the tool presses the floor");
     let settle = |mut p: Plant| {
         p.q.copy_from(&one.q);
         p.qd.copy_from(&one.qd);
