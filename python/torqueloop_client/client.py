@@ -118,13 +118,20 @@ class State:
     """The state being answered: numpy views into the client's buffer
     (valid until the next state)."""
 
-    __slots__ = ("_msg", "q", "qd", "tau_applied")
+    __slots__ = ("_msg", "q", "qd", "tau_applied", "_wrench")
 
     def __init__(self, msg, dof: int):
         self._msg = msg
         self.q = np.ctypeslib.as_array(msg.q)[:dof]
         self.qd = np.ctypeslib.as_array(msg.qd)[:dof]
         self.tau_applied = np.ctypeslib.as_array(msg.tau_applied)[:dof]
+        self._wrench = np.ctypeslib.as_array(msg.wrench)
+
+    @property
+    def wrench(self):
+        """The force/torque sensor's reading [F; M] (N, N m, sensor axes),
+        or None when the experiment has no [sensor] (StateFlags.WRENCH_VALID)."""
+        return self._wrench if self._msg.flags & StateFlags.WRENCH_VALID else None
 
     @property
     def seq(self) -> int:

@@ -18,6 +18,7 @@ class StateFlags:
     SAFE_MODE = 1 << 0
     SATURATED = 1 << 1
     FINAL = 1 << 2
+    WRENCH_VALID = 1 << 3
 
 
 class CommandFlags:
@@ -52,6 +53,7 @@ class StateMsg(ctypes.Structure):
         ("model_fingerprint", ctypes.c_uint64),
         ("protocol_version", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
+        ("wrench", ctypes.c_double * 6),
     ]
 
     @staticmethod
@@ -139,8 +141,8 @@ assert ctypes.sizeof(ControllerBatch) == 16 + 424 * LOG_BATCH
 # (type, size, alignment) as in docs/PROTOCOL.md.
 LAYOUTS = [
     (Generation, 16, 8),
-    (StateMsg, 352, 8),
-    (StateSlot, 368, 8),
+    (StateMsg, 400, 8),
+    (StateSlot, 416, 8),
     (CommandMsg, 384, 8),
     (CommandSlot, 400, 8),
 ]

@@ -31,6 +31,7 @@
 
 pub mod compare;
 pub mod estimates;
+pub mod contact;
 pub mod limits;
 pub mod plots;
 pub mod report;
@@ -297,6 +298,8 @@ pub struct RunAnalysis {
     pub latency: Vec<LatencyRow>,
     /// The first [`run::MAX_EVENT_ROWS`] events.
     pub events: Vec<EventRow>,
+    /// Runs with contact planes (`/contact`): see [`contact`].
+    pub contact: Option<contact::ContactFigures>,
     #[serde(skip)]
     pub plot: PlotData,
     /// For laws that estimate parameters (`adaptive`): the estimates and
@@ -331,6 +334,8 @@ pub struct PlotData {
     pub path: Option<PathSeries>,
     /// Wake-up lateness [µs] per tick.
     pub lateness: Option<Series>,
+    /// Contact force, its reference and penetration.
+    pub contact: contact::ContactPlots,
 }
 
 /// Analyses the log at `path`. `progress(bytes_read, file_size)` is

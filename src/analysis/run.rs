@@ -294,6 +294,7 @@ pub(crate) struct RunAnalyzer<'a> {
     last_log_time: [u64; 9],
     done: bool,
     estimates: super::estimates::EstimateCollector,
+    contact: super::contact::ContactCollector,
 }
 
 impl<'a> RunAnalyzer<'a> {
@@ -347,6 +348,10 @@ impl<'a> RunAnalyzer<'a> {
                 opts.collect_plots.then_some(opts.plot_points),
                 opts.from_s.map_or(0, ns),
                 opts.to_s.map_or(u64::MAX, ns),
+            ),
+            contact: super::contact::ContactCollector::new(
+                opts.collect_plots.then_some(opts.plot_points),
+                opts.skip_transient_s,
             ),
         }
     }
@@ -503,6 +508,11 @@ impl<'a> RunAnalyzer<'a> {
             return;
         }
         let tick = self.tick_of(m);
+        if topic == Topic::JointStates {
+            let period_s = self.period_ns.unwrap_or(0) as f64 * 1e-9;
+            self.contact
+                .joint_state(tick, period_s, &self.js.velocity, &self.js.effort);
+        }
         let Some(i) = self.slot(tick, n) else {
             return;
         };
@@ -847,6 +857,8 @@ impl<'a> RunAnalyzer<'a> {
             );
         }
         let latency = self.timing.rows(!windowed, self.opts.collect_plots);
+        let (contact, contact_plots) = self.contact.finish(period_ns as f64 * 1e-9, &mut notes);
+        plot.contact = contact_plots;
         let _ = self.messages_in_window;
         let parameter_estimates = self.estimates.finish(&mut notes);
         Ok(RunAnalysis {
@@ -885,6 +897,7 @@ impl<'a> RunAnalyzer<'a> {
             controller: self.controller,
             latency,
             events: self.events,
+            contact,
             plot,
             parameter_estimates,
         })
@@ -941,6 +954,7 @@ impl LogVisitor for RunAnalyzer<'_> {
                 ));
                 None
             }
+            None if self.contact.channel(c) => None,
             None => {
                 self.other_channels.push(c.topic.clone());
                 None
@@ -958,6 +972,14 @@ impl LogVisitor for RunAnalyzer<'_> {
 
     fn message(&mut self, m: &MessageRef<'_>) {
         if self.estimates.message(m, self.period_ns) {
+            return;
+        }
+        if self.contact.owns(m) {
+            if (self.from_ns..=self.to_ns).contains(&m.log_time) {
+                let tick = self.tick_of(m);
+                let t = tick as f64 * (self.period_ns.unwrap_or(0) as f64 * 1e-9);
+                self.contact.message(m, tick, t);
+            }
             return;
         }
         let Some(Some(topic)) = self.by_channel.get(m.channel_id as usize).copied() else {

@@ -93,6 +93,7 @@ fn layouts() -> Vec<Layout> {
                 model_fingerprint,
                 protocol_version,
                 reserved,
+                wrench,
             ]
         ),
         layout!(
