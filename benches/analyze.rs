@@ -120,7 +120,7 @@ fn generate(path: &Path, minutes: f64) {
             t_done_ns: cmd.t_sent_ns + 500,
             manipulability: 0.0,
             state_flags: state.flags,
-            reserved: 0,
+            ..ControllerRecord::zeroed()
         })
         .unwrap();
         let scheduled = t0 + (k + 1) * period;

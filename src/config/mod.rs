@@ -36,6 +36,9 @@
 //! radius = 0.1
 //! duration = 4.0
 //!
+//! [observer]                      # optional: momentum observer of τ_ext (control::ObserverConfig)
+//! gain = 50.0                     # K_O [1/s], one or one per joint
+//!
 //! [safety]                        # the plant's watchdog; every key optional
 //! watchdog_ms = 20                # no fresh command this long → safe mode (or watchdog_ticks = N)
 //! reaction = "damp"               # safe mode: "damp" | "hold" | "zero"
@@ -143,6 +146,9 @@ pub struct Experiment {
     pub out: Option<PathBuf>,
     /// `[safety]`: the plant's watchdog and safe mode.
     pub safety: Safety,
+    /// `[observer]`: the momentum observer's per-joint gains `K_O` [1/s],
+    /// when the file has the section or the law needs the observer.
+    pub observer: Option<nalgebra::DVector<f64>>,
 }
 
 impl Experiment {
@@ -184,6 +190,14 @@ impl Experiment {
         let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
         let safety = safety::settings::validate(raw.safety, &plant_model, &x.q0, period)
             .map_err(src.in_section("safety"))?;
+        let observer = match (raw.observer, raw.controller.needs_observer()) {
+            (Some(o), _) => Some(o),
+            (None, true) => Some(crate::control::ObserverConfig::default()),
+            (None, false) => None,
+        }
+        .map(|o| o.gains(controller_model.dof(), period))
+        .transpose()
+        .map_err(src.in_section("observer"))?;
         let exp = Experiment {
             path: path.to_path_buf(),
             text: text.to_string(),
@@ -205,6 +219,7 @@ impl Experiment {
             trajectory,
             out,
             safety,
+            observer,
         };
         exp.build_controller()
             .map_err(|e| exp.locate_build_error(e, &src))?;
@@ -268,6 +283,14 @@ impl Experiment {
         let reference = self.reference().map_err(BuildError::Trajectory)?;
         build_controller(&self.controller, self.controller_model.clone(), reference)
             .map_err(BuildError::Control)
+    }
+
+    /// The momentum observer of `[observer]` on the controller's model
+    /// (`None` without the section, unless the law needs one).
+    pub fn build_observer(&self) -> Option<crate::control::MomentumObserver> {
+        self.observer.as_ref().map(|k| {
+            crate::control::MomentumObserver::new(self.controller_model.clone(), k.clone())
+        })
     }
 
     /// True when the controller's model deliberately differs from the plant's.

@@ -38,6 +38,8 @@ pub(super) struct RawFile {
     pub trajectory: RawTrajectory,
     #[serde(default)]
     pub safety: RawSafety,
+    #[serde(default)]
+    pub observer: Option<crate::control::ObserverConfig>,
 }
 
 /// `[experiment]`.

@@ -103,6 +103,12 @@ impl ControllerConfig {
         }
     }
 
+    /// Whether the law reads the momentum observer's estimate (the
+    /// experiment then runs one even without an `[observer]` section).
+    pub fn needs_observer(&self) -> bool {
+        false
+    }
+
     /// The `law` tag, as [`Controller::name`] will report it.
     pub fn law(&self) -> &'static str {
         match self {

@@ -79,12 +79,13 @@ mod core;
 mod gains;
 pub mod joint;
 mod linalg;
+pub mod observer;
 pub mod task;
 
 #[cfg(test)]
 mod tests;
 
-use nalgebra::{DVector, UnitQuaternion, Vector3};
+use nalgebra::{DVector, UnitQuaternion, Vector3, Vector6};
 use thiserror::Error;
 
 use crate::trajectory::{CartesianTrajectory, JointTrajectory};
@@ -95,6 +96,7 @@ pub use config::{
 };
 pub use gains::Gains;
 pub use joint::{ComputedTorque, JointPd, PdGravity};
+pub use observer::{MomentumObserver, ObserverConfig};
 pub use task::{CartesianPd, OpSpace};
 
 /// [`ControlOutput::flags`] bit: at least one torque was clipped to the
@@ -135,6 +137,23 @@ pub trait Controller: Send {
     fn parameter_estimate(&self) -> Option<ParameterEstimate<'_>> {
         None
     }
+    /// What the plant measured besides `(q, q̇)` for the state about to be
+    /// passed to [`compute`](Self::compute), called just before it by the
+    /// loop (force-controlled laws read the wrench or the observer's
+    /// estimate here). The default ignores it. Real-time safe.
+    fn sense(&mut self, _sensed: &Sensed<'_>) {}
+}
+
+/// Measurements of one state beyond `(q, q̇)` ([`Controller::sense`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sensed<'a> {
+    /// The momentum observer's estimate of the external joint torque
+    /// `τ_ext` at this state ([`MomentumObserver`]), when the loop runs one.
+    pub tau_ext: Option<&'a [f64]>,
+    /// A 6-axis force/torque sensor's reading at this state, when the plant
+    /// has one: the wrench `[f; m]` the environment exerts on the robot,
+    /// world axes, moment about the sensor frame's origin.
+    pub wrench: Option<[f64; 6]>,
 }
 
 /// Parameters a law estimates online: their names
@@ -176,6 +195,19 @@ pub struct ControlOutput {
     /// end-effector Jacobian at the measured `q` (NaN when `q` is not
     /// finite).
     pub manipulability: f64,
+    /// Force-controlled laws: the wrench reference `[f; m]` the tool is to
+    /// exert on the environment (world axes, about the end-effector frame's
+    /// origin) when [`has_force`](Self::has_force); zero on motion axes.
+    pub force_ref: Vector6<f64>,
+    /// The wrench the law fed back this tick (measured or estimated, the
+    /// same convention as `force_ref`).
+    pub force_feedback: Vector6<f64>,
+    /// Whether `force_ref` and `force_feedback` are set this tick.
+    pub has_force: bool,
+    /// Force-controlled laws: whether the law considers the tool in
+    /// contact this tick (its declared contact-loss behaviour applies
+    /// otherwise).
+    pub in_contact: bool,
 }
 
 impl ControlOutput {
@@ -191,6 +223,10 @@ impl ControlOutput {
             x_d_tracks_orientation: false,
             flags: 0,
             manipulability: f64::NAN,
+            force_ref: Vector6::zeros(),
+            force_feedback: Vector6::zeros(),
+            has_force: false,
+            in_contact: false,
         }
     }
 
@@ -235,6 +271,8 @@ impl ControlOutput {
         self.flags = 0;
         self.has_x_d = false;
         self.manipulability = f64::NAN;
+        self.has_force = false;
+        self.in_contact = false;
     }
 }
 

@@ -54,7 +54,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 
 use super::endpoint::{cleanup_dead_nodes, open_or_create_blackboard, open_retrying};
 use super::error::IpcError;
-use super::messages::{CommandMsg, Peer, StateMsg};
+use super::messages::{CommandMsg, MAX_DOF, Peer, StateMsg};
 use super::names::{ENTRY, Key, MAX_NODES, ServiceNames, Svc, service_name};
 use crate::rt::clock::now_ns;
 
@@ -139,8 +139,8 @@ impl Default for PlantRecord {
     }
 }
 
-/// One controller tick: the command it sent and its timing. 424 bytes,
-/// no padding.
+/// One controller tick: the command it sent and its timing, the
+/// observer's estimate and a force law's reference. 624 bytes, no padding.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("torqueloop::ControllerRecord")]
@@ -159,6 +159,29 @@ pub struct ControllerRecord {
     /// `flags` of the state it answered.
     pub state_flags: u32,
     pub reserved: u32,
+    /// The controller's momentum-observer estimate of the external joint
+    /// torque at the state (first `dof`), when [`record_flags::OBSERVER`].
+    pub tau_ext_estimate: [f64; MAX_DOF],
+    /// Force-controlled laws ([`record_flags::FORCE`]): the wrench
+    /// reference `[f; m]` the tool is to exert on the environment, world
+    /// axes, about the end-effector frame.
+    pub force_ref: [f64; 6],
+    /// The wrench the law fed back (measured or estimated), same
+    /// convention.
+    pub force_feedback: [f64; 6],
+    /// [`record_flags`] bits.
+    pub contact_flags: u32,
+    pub reserved2: u32,
+}
+
+/// Bits of [`ControllerRecord::contact_flags`].
+pub mod record_flags {
+    /// `tau_ext_estimate` holds the observer's estimate.
+    pub const OBSERVER: u32 = 1 << 0;
+    /// `force_ref` and `force_feedback` are set (a force-controlled law).
+    pub const FORCE: u32 = 1 << 1;
+    /// The force-controlled law considers the tool in contact.
+    pub const IN_CONTACT: u32 = 1 << 2;
 }
 
 impl ControllerRecord {
@@ -171,6 +194,11 @@ impl ControllerRecord {
             manipulability: 0.0,
             state_flags: 0,
             reserved: 0,
+            tau_ext_estimate: [0.0; MAX_DOF],
+            force_ref: [0.0; 6],
+            force_feedback: [0.0; 6],
+            contact_flags: 0,
+            reserved2: 0,
         }
     }
 }

@@ -19,6 +19,7 @@
 //! | `/controller/status`       | torqueloop_msgs/msg/ControllerStatus |
 //! | `/events`                  | torqueloop_msgs/msg/Event            |
 //! | `/histograms`              | torqueloop_msgs/msg/Histogram        |
+//! | `/controller/tau_ext_estimate` | sensor_msgs/msg/JointState (effort: the momentum observer's τ_ext, runs with `[observer]`) |
 //!
 //! Time base: every message's `header.stamp` and MCAP log time is plant
 //! time (`seq · period` of the state it belongs to, from 0); MCAP publish
@@ -42,6 +43,7 @@ pub const TOPIC_CONTROLLER_TIMING: &str = "/timing/controller";
 pub const TOPIC_CONTROLLER_STATUS: &str = "/controller/status";
 pub const TOPIC_EVENTS: &str = "/events";
 pub const TOPIC_HISTOGRAMS: &str = "/histograms";
+pub const TOPIC_TAU_EXT_ESTIMATE: &str = "/controller/tau_ext_estimate";
 
 /// Frame id of poses (the model's world frame).
 pub const WORLD_FRAME: &str = "world";

@@ -14,7 +14,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use super::ros::{self, *};
-use crate::ipc::telemetry::{ControllerRecord, NO_COMMAND, PlantRecord};
+use crate::ipc::telemetry::{ControllerRecord, NO_COMMAND, PlantRecord, record_flags};
 use crate::ipc::{command_flags, state_flags};
 
 /// Longest time a chunk stays open.
@@ -61,6 +61,7 @@ struct Channels {
     controller_status: u16,
     events: u16,
     histograms: u16,
+    tau_ext_estimate: u16,
 }
 
 /// Messages written per topic.
@@ -128,6 +129,7 @@ impl<W: Write + Seek> McapLog<W> {
             controller_status: channel(TOPIC_CONTROLLER_STATUS, ControllerStatus::NAME)?,
             events: channel(TOPIC_EVENTS, Event::NAME)?,
             histograms: channel(TOPIC_HISTOGRAMS, Histogram::NAME)?,
+            tau_ext_estimate: channel(TOPIC_TAU_EXT_ESTIMATE, JointState::NAME)?,
         };
         let js = JointState {
             name: info.joint_names.clone(),
@@ -343,7 +345,22 @@ impl<W: Write + Seek> McapLog<W> {
             t,
             sent,
             &status,
-        )
+        )?;
+        if rec.contact_flags & record_flags::OBSERVER != 0 {
+            self.fill_joint_state(Time::from_ns(t), &[], &[], &rec.tau_ext_estimate[..n]);
+            let js = std::mem::take(&mut self.js);
+            let r = self.put(
+                self.ch.tau_ext_estimate,
+                TOPIC_TAU_EXT_ESTIMATE,
+                answers,
+                t,
+                sent,
+                &js,
+            );
+            self.js = js;
+            r?;
+        }
+        Ok(())
     }
 
     /// An `/events` message at plant tick `ev.tick`.

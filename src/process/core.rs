@@ -17,6 +17,7 @@ use serde::Serialize;
 use crate::config::Experiment;
 use crate::control::{self, ControlOutput, Controller};
 use crate::dynamics::{self, Data, ik::rotation_log};
+use crate::ipc::telemetry::{ControllerRecord, record_flags};
 use crate::ipc::{CommandMsg, Handshake, StateMsg, command_flags, experiment_hash, state_flags};
 use crate::model::Model;
 use crate::safety::{Action, CommandVerdict, SafeModeReasons, Safety, SafetyState, Supervisor};
@@ -393,6 +394,8 @@ pub struct ControllerCore {
     controller: Box<dyn Controller>,
     out: ControlOutput,
     cmd: CommandMsg,
+    /// `[observer]`: updated from every state before the law runs.
+    observer: Option<control::MomentumObserver>,
 }
 
 impl ControllerCore {
@@ -402,6 +405,43 @@ impl ControllerCore {
             controller,
             out: ControlOutput::new(n),
             cmd: CommandMsg::zeroed(),
+            observer: None,
+        }
+    }
+
+    /// The core of `exp`: its controller and, with `[observer]` (or a law
+    /// that needs it), the momentum observer of `τ_ext`.
+    pub fn of(exp: &Experiment) -> Result<Self, crate::config::BuildError> {
+        let mut core = Self::new(exp.build_controller()?);
+        core.observer = exp.build_observer();
+        Ok(core)
+    }
+
+    /// The observer's estimate of `τ_ext` at the last answered state.
+    pub fn tau_ext_estimate(&self) -> Option<&[f64]> {
+        self.observer.as_ref().map(|o| o.estimate().as_slice())
+    }
+
+    /// The fields of a [`ControllerRecord`] beyond the command: the
+    /// manipulability, the observer's estimate, the force reference and
+    /// feedback of force-controlled laws.
+    pub fn fill_record(&self, rec: &mut ControllerRecord) {
+        let o = &self.out;
+        rec.manipulability = o.manipulability;
+        rec.contact_flags = 0;
+        if let Some(r) = self.tau_ext_estimate() {
+            let n = r.len().min(crate::ipc::MAX_DOF);
+            rec.tau_ext_estimate[..n].copy_from_slice(&r[..n]);
+            rec.contact_flags |= record_flags::OBSERVER;
+        }
+        if o.has_force {
+            rec.force_ref.copy_from_slice(o.force_ref.as_slice());
+            rec.force_feedback
+                .copy_from_slice(o.force_feedback.as_slice());
+            rec.contact_flags |= record_flags::FORCE;
+            if o.in_contact {
+                rec.contact_flags |= record_flags::IN_CONTACT;
+            }
         }
     }
 
@@ -426,8 +466,16 @@ impl ControllerCore {
     /// The caller stamps `t_sent_ns` just before publishing.
     pub fn answer(&mut self, state: &StateMsg, received_ns: u64) -> &mut CommandMsg {
         let n = self.out.dof();
-        self.controller
-            .compute(state.t_plant, &state.q[..n], &state.qd[..n], &mut self.out);
+        let (q, qd) = (&state.q[..n], &state.qd[..n]);
+        let tau_ext = self.observer.as_mut().map(|o| {
+            o.update(state.t_plant, q, qd, &state.tau_applied[..n])
+                .as_slice()
+        });
+        self.controller.sense(&control::Sensed {
+            tau_ext,
+            wrench: None,
+        });
+        self.controller.compute(state.t_plant, q, qd, &mut self.out);
         let c = &mut self.cmd;
         *c = CommandMsg::answering(state, received_ns);
         c.dof = n as u32;
@@ -465,7 +513,7 @@ pub fn run_lockstep_in_process(
     skip_transient: f64,
 ) -> Result<Summary, crate::config::BuildError> {
     let mut plant = PlantCore::new(&PlantSetup::of(exp), skip_transient);
-    let mut ctrl = ControllerCore::new(exp.build_controller()?);
+    let mut ctrl = ControllerCore::of(exp)?;
     for _ in 0..exp.ticks {
         let state = *plant.state();
         let cmd = *ctrl.answer(&state, 0);

@@ -301,7 +301,13 @@ impl ControllerInstruments {
     /// Record one answer: `state` as received, `cmd` as published (with
     /// `t_sent_ns`), `done_ns` after publishing. Real-time safe.
     #[inline]
-    pub fn tick(&mut self, state: &StateMsg, cmd: &CommandMsg, done_ns: u64, manipulability: f64) {
+    pub fn tick(
+        &mut self,
+        state: &StateMsg,
+        cmd: &CommandMsg,
+        done_ns: u64,
+        core: &ControllerCore,
+    ) {
         let rx = cmd.t_state_received_ns;
         self.receive_latency
             .record(rx.saturating_sub(state.t_pub_ns));
@@ -311,15 +317,16 @@ impl ControllerInstruments {
         }
         self.prev_rx = Some(rx);
         if let Some(p) = &mut self.pipe {
-            p.push(ControllerRecord {
+            let mut rec = ControllerRecord {
                 log_seq: self.log_seq,
                 cmd: *cmd,
                 t_state_pub_ns: state.t_pub_ns,
                 t_done_ns: done_ns,
-                manipulability,
                 state_flags: state.flags,
-                reserved: 0,
-            });
+                ..ControllerRecord::zeroed()
+            };
+            core.fill_record(&mut rec);
+            p.push(rec);
         }
         self.log_seq += 1;
     }
@@ -843,7 +850,7 @@ impl ControllerLoop {
             .events(true)
             .create()?;
         let (states, commands) = endpoint.controller_ports()?;
-        let core = ControllerCore::new(exp.build_controller()?);
+        let core = ControllerCore::of(exp)?;
         let monitor = PeerMonitor::spawn(
             &exp.name,
             Peer::Plant,
@@ -992,8 +999,7 @@ impl ControllerLoop {
         cmd.t_sent_ns = self.commands.publish_now(cmd)?;
         let cmd = *cmd;
         let done = now_ns();
-        self.ins
-            .tick(s, &cmd, done, self.core.output().manipulability);
+        self.ins.tick(s, &cmd, done, &self.core);
         self.ticks += 1;
         self.last_seq = Some(s.seq);
         self.last_rx = t_rx;

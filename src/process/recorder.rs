@@ -755,7 +755,7 @@ pub fn record_lockstep_in_process(
     skip_transient: f64,
 ) -> Result<(Summary, RecorderStats), RecordError> {
     let mut plant = PlantCore::new(&PlantSetup::of(exp), skip_transient);
-    let mut ctrl = ControllerCore::new(exp.build_controller()?);
+    let mut ctrl = ControllerCore::of(exp)?;
     let mut rec = Recorder::create(exp, out)?;
     let (pe, ce) = (1, 1);
     let mut state = *plant.state();
@@ -773,18 +773,16 @@ pub fn record_lockstep_in_process(
         let t_rx = now_ns();
         let mut cmd = *ctrl.answer(&state, t_rx);
         cmd.t_sent_ns = now_ns();
-        rec.controller(
-            ce,
-            &ControllerRecord {
-                log_seq: k,
-                cmd,
-                t_state_pub_ns: state.t_pub_ns,
-                t_done_ns: cmd.t_sent_ns,
-                manipulability: ctrl.output().manipulability,
-                state_flags: state.flags,
-                reserved: 0,
-            },
-        )?;
+        let mut crec = ControllerRecord {
+            log_seq: k,
+            cmd,
+            t_state_pub_ns: state.t_pub_ns,
+            t_done_ns: cmd.t_sent_ns,
+            state_flags: state.flags,
+            ..ControllerRecord::zeroed()
+        };
+        ctrl.fill_record(&mut crec);
+        rec.controller(ce, &crec)?;
         if k == exp.ticks {
             break;
         }
