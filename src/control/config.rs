@@ -3,6 +3,7 @@
 //! ```toml
 //! [controller]
 //! law = "opspace"          # "pd" | "pd_gravity" | "computed_torque" | "cartesian_pd" | "opspace"
+//!                          # (| "adaptive" | "cartesian_impedance" | "hybrid_force": own keys, below)
 //! kp = 400.0               # one number, or a list: per joint (joint laws) / per task axis
 //! kd = 40.0                # optional, default 2√kp entry by entry
 //! orientation = true       # optional: 6-D task (default: true for spatial arms with ≥ 6 joints)
@@ -32,6 +33,12 @@
 //! (`orientation`, `damping`, `manipulability_threshold` as for the joint
 //! laws, for the IK of a Cartesian reference.)
 //!
+//! `cartesian_impedance` ([`super::CartesianImpedance`]) takes `stiffness`,
+//! `orientation_stiffness`, `damping_ratio`, `damping_design`,
+//! `torque_rate_limit`, `target_time_constant` and the Cartesian laws'
+//! `orientation`, `damping`, `manipulability_threshold`, `kp_null`,
+//! `kd_null`, `posture` ([`super::impedance::ImpedanceLawConfig`]).
+//!
 //! Joint laws (`pd`, `pd_gravity`, `computed_torque`) take `kp`, `kd`,
 //! `orientation`, `damping` and `manipulability_threshold` (the last three
 //! matter only for the IK of a Cartesian reference); any other key is an
@@ -41,6 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
 use super::gains::{Gains, opt_scalar_or_list, scalar_or_list};
+use super::impedance::{CartesianImpedance, ImpedanceLawConfig};
 use super::{
     AdaptSet, Adaptive, CartesianPd, ComputedTorque, ControlError, Controller, JointPd, OpSpace,
     PdGravity, Reference,
@@ -72,6 +80,8 @@ pub enum ControllerConfig {
     Opspace(TaskLawConfig),
     /// [`Adaptive`].
     Adaptive(AdaptiveLawConfig),
+    /// [`CartesianImpedance`].
+    CartesianImpedance(ImpedanceLawConfig),
 }
 
 impl ControllerConfig {
@@ -88,6 +98,9 @@ impl ControllerConfig {
             "orientation_kd",
             "kp_null",
             "kd_null",
+            "stiffness",
+            "orientation_stiffness",
+            "damping_ratio",
         ],
         // the untagged enum behind them (`gains::ScalarOrList`)
         number_or_list_enum: "ScalarOrList",
@@ -118,6 +131,7 @@ impl ControllerConfig {
             Self::CartesianPd(_) => "cartesian_pd",
             Self::Opspace(_) => "opspace",
             Self::Adaptive(_) => "adaptive",
+            Self::CartesianImpedance(_) => "cartesian_impedance",
         }
     }
 }
@@ -326,6 +340,9 @@ pub fn build_controller(
         ControllerConfig::CartesianPd(c) => Box::new(CartesianPd::new(model, reference, c)?),
         ControllerConfig::Opspace(c) => Box::new(OpSpace::new(model, reference, c)?),
         ControllerConfig::Adaptive(c) => Box::new(Adaptive::new(model, reference, c)?),
+        ControllerConfig::CartesianImpedance(c) => {
+            Box::new(CartesianImpedance::new(model, reference, c)?)
+        }
     })
 }
 
@@ -341,6 +358,10 @@ mod tests {
         for key in f.number_or_list {
             let text = match *key {
                 "kp" => "law = \"opspace\"\nkp = \"x\"\n".to_string(),
+                "stiffness" => "law = \"cartesian_impedance\"\nstiffness = \"x\"\n".to_string(),
+                k @ ("orientation_stiffness" | "damping_ratio") => {
+                    format!("law = \"cartesian_impedance\"\nstiffness = 1.0\n{k} = \"x\"\n")
+                }
                 k => format!("law = \"opspace\"\nkp = 1.0\n{k} = \"x\"\n"),
             };
             let e = parse(&text).unwrap_err().to_string();

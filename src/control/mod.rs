@@ -18,6 +18,7 @@
 //! | `cartesian_pd`     | [`CartesianPd`]   | `τ = Jᵀ(Kp e_x + Kd ė_x) + g(q)` (+ null-space posture)          |
 //! | `opspace`          | [`OpSpace`]       | `τ = Jᵀ(Λ(ẍ_d + Kd ė_x + Kp e_x) + μ + p) + (1 − Jᵀ J̄ᵀ) τ₀`       |
 //! | `adaptive`         | [`Adaptive`]      | `τ = Y(q, q̇, q̇_r, q̈_r) â − K_D s`, `â̇ = −Γ Yᵀ s` (Slotine–Li)     |
+//! | `cartesian_impedance` | [`CartesianImpedance`] | `τ = Jᵀ(K e_x − D ẋ) + C q̇ + g` (+ null-space posture), [`impedance`] |
 //!
 //! Every law except `pd` adds friction compensation `τ_f(q̇)` computed
 //! from the controller's model (nothing when that model has no friction).
@@ -77,11 +78,14 @@ mod adaptive;
 mod config;
 mod core;
 mod gains;
+pub mod impedance;
 pub mod joint;
 mod linalg;
 pub mod observer;
 pub mod task;
 
+#[cfg(test)]
+mod contact_tests;
 #[cfg(test)]
 mod tests;
 
@@ -95,6 +99,7 @@ pub use config::{
     AdaptiveLawConfig, ControllerConfig, JointLawConfig, TaskLawConfig, build_controller,
 };
 pub use gains::Gains;
+pub use impedance::{CartesianImpedance, DampingDesign, ImpedanceLawConfig};
 pub use joint::{ComputedTorque, JointPd, PdGravity};
 pub use observer::{MomentumObserver, ObserverConfig};
 pub use task::{CartesianPd, OpSpace};

@@ -126,33 +126,81 @@ fn stack(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
 }
 
 /// Task error and manipulability at the measured state.
-struct TaskState {
-    e: Vector6<f64>,
-    edot: Vector6<f64>,
-    w: f64,
+pub(super) struct TaskState {
+    pub e: Vector6<f64>,
+    pub edot: Vector6<f64>,
+    pub w: f64,
 }
 
-/// Parts shared by the two Cartesian laws.
+/// First-order filter of the Cartesian target (Franka's `filter_params`):
+/// every tick `x_f ← x_f + α (x_d − x_f)` and `R_f ← slerp(R_f, R_d, α)` with
+/// `α = 1 − e^{−Δt/T}`, `Δt` the time since the previous tick; the law
+/// then tracks `x_f` (its velocity and acceleration are those of `x_d`).
 #[derive(Clone, Debug)]
-struct TaskCore {
-    c: Common,
+pub(super) struct TargetFilter {
+    /// `T` [s].
+    pub time_constant: f64,
+    position: Vector3<f64>,
+    orientation: UnitQuaternion<f64>,
+    t_prev: f64,
+    ready: bool,
+}
+
+impl TargetFilter {
+    pub fn new(time_constant: f64) -> Self {
+        Self {
+            time_constant,
+            position: Vector3::zeros(),
+            orientation: UnitQuaternion::identity(),
+            t_prev: 0.0,
+            ready: false,
+        }
+    }
+
+    /// Filters `cart` in place (position and orientation).
+    fn apply(&mut self, t: f64, cart: &mut CartesianReference) {
+        if !self.ready {
+            self.position = cart.position;
+            self.orientation = cart.orientation;
+            self.ready = true;
+        } else if t > self.t_prev {
+            let a = 1.0 - (-(t - self.t_prev) / self.time_constant).exp();
+            self.position += (cart.position - self.position) * a;
+            self.orientation = self
+                .orientation
+                .try_slerp(&cart.orientation, a, 1e-12)
+                .unwrap_or(cart.orientation);
+        }
+        self.t_prev = t;
+        cart.position = self.position;
+        cart.orientation = self.orientation;
+    }
+}
+
+/// Parts shared by the Cartesian laws (also those of
+/// [`super::impedance`] and [`super::hybrid`]).
+#[derive(Clone, Debug)]
+pub(super) struct TaskCore {
+    pub c: Common,
     target: TaskTarget,
     /// Task gains; entries `k..6` are zero.
-    kp: Vector6<f64>,
-    kd: Vector6<f64>,
+    pub kp: Vector6<f64>,
+    pub kd: Vector6<f64>,
     kp_null: DVector<f64>,
     kd_null: DVector<f64>,
     posture: DVector<f64>,
     posture_ready: bool,
     /// Scratch: `τ₀`.
     tau0: DVector<f64>,
+    /// Optional target filter (the impedance law's).
+    pub filter: Option<TargetFilter>,
 }
 
 /// Default null-space stiffness [N·m/rad] (damping `2√Kp_null`).
 pub const DEFAULT_KP_NULL: f64 = 10.0;
 
 impl TaskCore {
-    fn new(
+    pub fn new(
         law: &'static str,
         model: Model,
         reference: Reference,
@@ -240,16 +288,27 @@ impl TaskCore {
             posture,
             posture_ready,
             tau0: DVector::zeros(n),
+            filter: None,
         })
     }
 
-    fn k(&self) -> usize {
+    /// The (filtered) Cartesian target of this tick.
+    pub fn target(&self) -> &CartesianReference {
+        &self.target.cart
+    }
+
+    /// The target's rotation matrix (world).
+    pub fn target_rotation(&self) -> &Matrix3<f64> {
+        &self.target.rot
+    }
+
+    pub fn k(&self) -> usize {
         self.c.block.dim()
     }
 
     /// Reference update, outputs and task error; `None` (torque already
     /// zeroed and flagged) when the measurement is not finite.
-    fn begin(
+    pub fn begin(
         &mut self,
         t: f64,
         q: &[f64],
@@ -264,6 +323,10 @@ impl TaskCore {
         );
         out.begin(n);
         self.target.update(&mut self.c, t);
+        if let Some(f) = &mut self.filter {
+            f.apply(t, &mut self.target.cart);
+            self.target.rot = *self.target.cart.orientation.to_rotation_matrix().matrix();
+        }
         out.set_x_d(
             self.target.cart.position,
             self.target.cart.orientation,
@@ -308,14 +371,14 @@ impl TaskCore {
     }
 
     /// `τ₀ = Kp_null (q_posture − q) − Kd_null q̇` into `self.tau0`.
-    fn posture_torque(&mut self, q: &[f64], qd: &[f64]) {
+    pub fn posture_torque(&mut self, q: &[f64], qd: &[f64]) {
         for i in 0..q.len() {
             self.tau0[i] = self.kp_null[i] * (self.posture[i] - q[i]) - self.kd_null[i] * qd[i];
         }
     }
 
     /// `τ += (1 − Jᵀ J̄ᵀ) τ₀` with `J`, `J̄` current in `data`.
-    fn add_null_space(&self, tau: &mut DVector<f64>) {
+    pub fn add_null_space(&self, tau: &mut DVector<f64>) {
         let (d, k, n) = (&self.c.data, self.k(), self.c.dof());
         let mut y = Vector6::zeros();
         for r in 0..k {
@@ -334,13 +397,18 @@ impl TaskCore {
         }
     }
 
-    fn redundant(&self) -> bool {
+    pub fn redundant(&self) -> bool {
         self.c.dof() > self.k()
     }
 
     /// Friction compensation, then the common output stage.
-    fn finish(&self, out: &mut ControlOutput, qd: &[f64]) {
+    pub fn finish(&self, out: &mut ControlOutput, qd: &[f64]) {
         self.c.add_friction_compensation(qd, &mut out.tau);
+        self.sanitize(out);
+    }
+
+    /// The common output stage only (gravity as the NaN fallback).
+    pub fn sanitize(&self, out: &mut ControlOutput) {
         sanitize_torque(
             &mut out.tau,
             Some(&self.c.data.g),
