@@ -39,6 +39,12 @@
 //! `orientation`, `damping`, `manipulability_threshold`, `kp_null`,
 //! `kd_null`, `posture` ([`super::impedance::ImpedanceLawConfig`]).
 //!
+//! `hybrid_force` ([`super::HybridForce`]) takes the `opspace` keys for its
+//! motion axes plus `task_frame`, `selection`, `force`, `force_ramp`,
+//! `force_profile`, `force_kp`, `force_ki`, `force_damping`,
+//! `force_integral_limit`, `force_source`, `contact_threshold`,
+//! `approach_velocity` ([`super::hybrid::HybridLawConfig`]).
+//!
 //! Joint laws (`pd`, `pd_gravity`, `computed_torque`) take `kp`, `kd`,
 //! `orientation`, `damping` and `manipulability_threshold` (the last three
 //! matter only for the IK of a Cartesian reference); any other key is an
@@ -48,6 +54,7 @@ use serde::{Deserialize, Serialize};
 
 use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
 use super::gains::{Gains, opt_scalar_or_list, scalar_or_list};
+use super::hybrid::{ForceSource, HybridForce, HybridLawConfig};
 use super::impedance::{CartesianImpedance, ImpedanceLawConfig};
 use super::{
     AdaptSet, Adaptive, CartesianPd, ComputedTorque, ControlError, Controller, JointPd, OpSpace,
@@ -82,6 +89,8 @@ pub enum ControllerConfig {
     Adaptive(AdaptiveLawConfig),
     /// [`CartesianImpedance`].
     CartesianImpedance(ImpedanceLawConfig),
+    /// [`HybridForce`].
+    HybridForce(HybridLawConfig),
 }
 
 impl ControllerConfig {
@@ -101,6 +110,7 @@ impl ControllerConfig {
             "stiffness",
             "orientation_stiffness",
             "damping_ratio",
+            "force",
         ],
         // the untagged enum behind them (`gains::ScalarOrList`)
         number_or_list_enum: "ScalarOrList",
@@ -119,7 +129,7 @@ impl ControllerConfig {
     /// Whether the law reads the momentum observer's estimate (the
     /// experiment then runs one even without an `[observer]` section).
     pub fn needs_observer(&self) -> bool {
-        false
+        matches!(self, Self::HybridForce(c) if c.force_source == ForceSource::Observer)
     }
 
     /// The `law` tag, as [`Controller::name`] will report it.
@@ -132,6 +142,7 @@ impl ControllerConfig {
             Self::Opspace(_) => "opspace",
             Self::Adaptive(_) => "adaptive",
             Self::CartesianImpedance(_) => "cartesian_impedance",
+            Self::HybridForce(_) => "hybrid_force",
         }
     }
 }
@@ -343,6 +354,7 @@ pub fn build_controller(
         ControllerConfig::CartesianImpedance(c) => {
             Box::new(CartesianImpedance::new(model, reference, c)?)
         }
+        ControllerConfig::HybridForce(c) => Box::new(HybridForce::new(model, reference, c)?),
     })
 }
 
@@ -359,6 +371,8 @@ mod tests {
             let text = match *key {
                 "kp" => "law = \"opspace\"\nkp = \"x\"\n".to_string(),
                 "stiffness" => "law = \"cartesian_impedance\"\nstiffness = \"x\"\n".to_string(),
+                "force" => "law = \"hybrid_force\"\nkp = 1.0\nselection = [1, 0]\nforce = \"x\"\n"
+                    .to_string(),
                 k @ ("orientation_stiffness" | "damping_ratio") => {
                     format!("law = \"cartesian_impedance\"\nstiffness = 1.0\n{k} = \"x\"\n")
                 }

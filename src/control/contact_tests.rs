@@ -105,11 +105,12 @@ pub(super) fn simulate(
         let t = k as f64 * H;
         let (x, f) = contact(&mut kin, &q, &qd, &mut tau_ext);
         let est = obs.update(t, &q, &qd, &tau_applied).clone();
-        let mut w = [0.0; 6];
-        w[..3].copy_from_slice(f.as_slice());
+        // the sensor at the end-effector frame: its axes, about its origin
+        let local = kin.o_m_f[frame].rot.transpose() * f;
+        let w = [local.x, local.y, local.z, 0.0, 0.0, 0.0];
         ctrl.sense(&Sensed {
             tau_ext: Some(est.as_slice()),
-            wrench: Some(w),
+            wrench: Some(SensorWrench { frame, wrench: w }),
         });
         ctrl.compute(t, &q, &qd, &mut out);
         assert!(out.tau.iter().all(|v| v.is_finite()), "t = {t}");
@@ -215,4 +216,73 @@ fn impedance_settles_at_the_series_spring_force_behind_a_wall() {
         last.tau_ext
     );
     assert!(peak >= want, "{peak}");
+}
+
+/// The planar arm approaches a frictionless wall (normal −x) at the
+/// declared approach velocity, then pushes it with 10 N (ramped) while its
+/// tool slides 0.2 m down along it: the force settles within 1 % of the
+/// reference with the sensor and with the observer, the contact is not
+/// lost after settling (from 1.5 s), and the tool follows the line along
+/// the wall within 1 mm.
+#[test]
+fn hybrid_pushes_a_wall_with_10_n_while_sliding_along_it() {
+    let m = robot("planar2r");
+    let q0 = [0.0, std::f64::consts::FRAC_PI_2];
+    let x0 = ee_position(&m, &q0);
+    let wall = Wall {
+        point: x0 + Vector3::new(0.04, 0.0, 0.0),
+        normal: -Vector3::x(),
+        stiffness: 2.0e4,
+        damping: 20.0,
+    };
+    let start = nalgebra::Isometry3::translation(x0.x, x0.y, x0.z);
+    let line = Line::new(
+        x0,
+        x0 + Vector3::new(0.0, -0.2, 0.0),
+        start.rotation,
+        TimeScaling::quintic(2.0).unwrap(),
+    )
+    .unwrap();
+    for source in ["sensor", "observer"] {
+        let cfg: ControllerConfig = toml::from_str(&format!(
+            "law = \"hybrid_force\"\nkp = 400.0\nselection = [1, 0]\nforce = 10.0\n\
+             force_ramp = 0.2\nforce_damping = 60.0\nforce_source = \"{source}\"\n"
+        ))
+        .unwrap();
+        let mut c = build_controller(
+            &cfg,
+            m.clone(),
+            Reference::Cartesian(CartesianTrajectory::Line(line.clone())),
+        )
+        .unwrap();
+        let (mut first, mut losses, mut was) = (None, 0, false);
+        let (mut worst, mut y_err) = (0.0f64, 0.0f64);
+        simulate(&m, c.as_mut(), &q0, &wall, 3.5, |tick| {
+            let on = tick.out.in_contact;
+            if on && first.is_none() {
+                first = Some(tick.t);
+            }
+            // after settling (the impact may bounce once or twice)
+            if was && !on && tick.t > 1.5 {
+                losses += 1;
+            }
+            was = on;
+            if tick.t > 2.5 {
+                let f = tick.force.x.abs();
+                worst = worst.max((f - 10.0).abs() / 10.0);
+                assert!((tick.out.force_ref[0] - 10.0).abs() < 1e-12);
+                let (want, _) = tick.out.x_d().unwrap();
+                y_err = y_err.max((tick.x.y - want.y).abs());
+            }
+        });
+        let first = first.expect("the tool reaches the wall");
+        // 4 cm at 5 cm/s
+        assert!(
+            (0.6..1.0).contains(&first),
+            "{source}: contact at {first} s"
+        );
+        assert_eq!(losses, 0, "{source}: contact lost after settling");
+        assert!(worst < 0.01, "{source}: steady-state force error {worst}");
+        assert!(y_err < 1e-3, "{source}: tangential error {y_err} m");
+    }
 }

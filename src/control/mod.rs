@@ -19,6 +19,7 @@
 //! | `opspace`          | [`OpSpace`]       | `τ = Jᵀ(Λ(ẍ_d + Kd ė_x + Kp e_x) + μ + p) + (1 − Jᵀ J̄ᵀ) τ₀`       |
 //! | `adaptive`         | [`Adaptive`]      | `τ = Y(q, q̇, q̇_r, q̈_r) â − K_D s`, `â̇ = −Γ Yᵀ s` (Slotine–Li)     |
 //! | `cartesian_impedance` | [`CartesianImpedance`] | `τ = Jᵀ(K e_x − D ẋ) + C q̇ + g` (+ null-space posture), [`impedance`] |
+//! | `hybrid_force`     | [`HybridForce`]   | `F = Λ(Ω_m ẍ* − Ω_f K_v ẋ) + Ω_f(F_d + K_P,f(F_d − F_m) + F_I) + μ + p`, [`hybrid`] |
 //!
 //! Every law except `pd` adds friction compensation `τ_f(q̇)` computed
 //! from the controller's model (nothing when that model has no friction).
@@ -78,6 +79,7 @@ mod adaptive;
 mod config;
 mod core;
 mod gains;
+pub mod hybrid;
 pub mod impedance;
 pub mod joint;
 mod linalg;
@@ -99,6 +101,7 @@ pub use config::{
     AdaptiveLawConfig, ControllerConfig, JointLawConfig, TaskLawConfig, build_controller,
 };
 pub use gains::Gains;
+pub use hybrid::{ForceSource, HybridForce, HybridLawConfig};
 pub use impedance::{CartesianImpedance, DampingDesign, ImpedanceLawConfig};
 pub use joint::{ComputedTorque, JointPd, PdGravity};
 pub use observer::{MomentumObserver, ObserverConfig};
@@ -156,9 +159,18 @@ pub struct Sensed<'a> {
     /// `τ_ext` at this state ([`MomentumObserver`]), when the loop runs one.
     pub tau_ext: Option<&'a [f64]>,
     /// A 6-axis force/torque sensor's reading at this state, when the plant
-    /// has one: the wrench `[f; m]` the environment exerts on the robot,
-    /// world axes, moment about the sensor frame's origin.
-    pub wrench: Option<[f64; 6]>,
+    /// has one.
+    pub wrench: Option<SensorWrench>,
+}
+
+/// A force/torque sensor reading: the wrench `[f; m]` the environment
+/// exerts on the bodies beyond the sensor, in the axes of the model's frame
+/// `frame` (the sensor frame), moment about its origin.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SensorWrench {
+    /// Index of the sensor frame in the model's frames.
+    pub frame: usize,
+    pub wrench: [f64; 6],
 }
 
 /// Parameters a law estimates online: their names

@@ -292,14 +292,9 @@ impl TaskCore {
         })
     }
 
-    /// The (filtered) Cartesian target of this tick.
-    pub fn target(&self) -> &CartesianReference {
-        &self.target.cart
-    }
-
-    /// The target's rotation matrix (world).
-    pub fn target_rotation(&self) -> &Matrix3<f64> {
-        &self.target.rot
+    /// `[p̈_d; ω̇_d]` of this tick's target.
+    pub fn target_acceleration(&self) -> Vector6<f64> {
+        self.target.acceleration()
     }
 
     pub fn k(&self) -> usize {
