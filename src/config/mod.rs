@@ -46,6 +46,19 @@
 //! resume = "auto"                 # "auto": leave safe mode on good commands | "never"
 //! resume_ticks = 10               # consecutive good commands before resuming (≥ 1)
 //! velocity_limit_trigger = true   # a joint above its model velocity limit → safe mode
+//!
+//! [[environment.plane]]           # a contact plane (sim::contact), up to 4; repeat the
+//! frame = "panda_hand_tcp"        # table for more planes or more touching frames
+//! point = [0.5, 0.0, 0.0]         # a point on the plane [m], world
+//! normal = [-1.0, 0.0, 0.0]       # outward unit normal, world
+//! stiffness = 1.0e4               # N/m
+//! damping = 30.0                  # N s/m (only in contact, never pulls); default 0
+//! friction = 0.3                  # Coulomb μ, regularised; default 0
+//! slip_velocity = 0.01            # ε of the regularisation [m/s]; default 0.01
+//! radius = 0.0                    # a sphere of this radius at the frame [m]; default 0
+//!
+//! [sensor]                        # a 6-axis F/T sensor (StateMsg::wrench)
+//! frame = "panda_hand_tcp"
 //! ```
 //!
 //! Every error names the file, the line (where the key is in the file)
@@ -64,6 +77,7 @@
 //! | `[controller_model]` | [`ControllerModelSection::validate`], the two models by `config/models.rs` |
 //! | `[controller]`, `[trajectory.*]` | their types, and building the controller once |
 //! | `[safety]` | [`crate::safety::settings::validate`] |
+//! | `[[environment.plane]]`, `[sensor]` | `config/environment.rs`, through [`crate::sim::Environment::new`] |
 //!
 //! Lines and keys come from [`crate::model::diag`], as for robot files.
 
@@ -76,9 +90,10 @@ use crate::control::{ControlError, Controller, ControllerConfig, Reference, buil
 use crate::dynamics::{self, Data};
 use crate::model::{Model, Payload};
 use crate::safety::{self, Safety};
-use crate::sim::PlantOptions;
+use crate::sim::{Environment, PlantOptions};
 use crate::trajectory::TrajectoryError;
 
+mod environment;
 mod error;
 mod experiment;
 mod models;
@@ -149,6 +164,11 @@ pub struct Experiment {
     /// `[observer]`: the momentum observer's per-joint gains `K_O` [1/s],
     /// when the file has the section or the law needs the observer.
     pub observer: Option<nalgebra::DVector<f64>>,
+    /// `[[environment.plane]]`: the contact planes (empty: free space),
+    /// with the warnings of their stability check.
+    pub environment: Environment,
+    /// `[sensor] frame`: index in the plant model's frames.
+    pub sensor_frame: Option<usize>,
 }
 
 impl Experiment {
@@ -198,6 +218,22 @@ impl Experiment {
         .map(|o| o.gains(controller_model.dof(), period))
         .transpose()
         .map_err(src.in_section("observer"))?;
+        let (environment, sensor_frame) = environment::validate(
+            &raw.environment,
+            raw.sensor.as_ref(),
+            &plant_model,
+            &x.q0,
+            &plant,
+            period,
+            &src,
+        )?;
+        if raw.controller.needs_sensor() && sensor_frame.is_none() {
+            return Err(src.invalid(
+                &["controller", "force_source"],
+                "\"sensor\" needs a force/torque sensor: add [sensor] frame = \"...\" \
+                 (or use force_source = \"observer\")",
+            ));
+        }
         let exp = Experiment {
             path: path.to_path_buf(),
             text: text.to_string(),
@@ -220,6 +256,8 @@ impl Experiment {
             out,
             safety,
             observer,
+            environment,
+            sensor_frame,
         };
         exp.build_controller()
             .map_err(|e| exp.locate_build_error(e, &src))?;

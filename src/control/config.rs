@@ -132,6 +132,12 @@ impl ControllerConfig {
         matches!(self, Self::HybridForce(c) if c.force_source == ForceSource::Observer)
     }
 
+    /// Whether the law reads the force/torque sensor (the experiment must
+    /// have a `[sensor]`).
+    pub fn needs_sensor(&self) -> bool {
+        matches!(self, Self::HybridForce(c) if c.force_source == ForceSource::Sensor)
+    }
+
     /// The `law` tag, as [`Controller::name`] will report it.
     pub fn law(&self) -> &'static str {
         match self {
