@@ -3,7 +3,8 @@
 //! RNEA, CRBA, ABA, the frame Jacobian, J̇q̇, Λ and the full operational-space
 //! terms, IK and an RK4 step allocate nothing once `Data` exists; nor do
 //! the regressors and the Coriolis matrix once `RegressorData` exists, nor
-//! the adaptive control law's tick.
+//! the adaptive control law's tick, nor the contact laws' ticks with the
+//! momentum observer.
 
 mod common;
 #[path = "common/counting_alloc.rs"]
@@ -205,6 +206,63 @@ fn plant_steps_with_contact_do_not_allocate() {
                 "{name}, {integrator:?}: no contact in 300 steps"
             );
             assert!(wrench.iter().all(|v| v.is_finite()));
+        }
+    }
+}
+
+/// The contact laws' ticks (`cartesian_impedance`, `hybrid_force` with the
+/// sensor and with the observer) through the controller core, which also
+/// runs the momentum observer and hands the law the sensor wrench: states
+/// from the plant in contact, only the controller's answers counted.
+#[test]
+fn contact_law_ticks_and_the_observer_do_not_allocate() {
+    use torqueloop::config::{ClockMode, Experiment, Overrides};
+    use torqueloop::control::{ControllerConfig, ForceSource};
+    use torqueloop::process::{ControllerCore, PlantCore, PlantSetup};
+    let over = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        ..Default::default()
+    };
+    for (file, observer) in [
+        ("planar2r_hybrid_wall.toml", false),
+        ("planar2r_hybrid_wall.toml", true),
+        ("panda_wiping.toml", false),
+        ("panda_impedance_wall.toml", false),
+    ] {
+        let path = common::repo_path("configs").join(file);
+        let mut exp = Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"));
+        if observer {
+            let ControllerConfig::HybridForce(c) = &mut exp.controller else {
+                panic!("{file}: not hybrid");
+            };
+            c.force_source = ForceSource::Observer;
+        }
+        let mut plant = PlantCore::new(&PlantSetup::of(&exp), 0.0);
+        let mut ctrl = ControllerCore::of(&exp).unwrap_or_else(|e| panic!("{e}"));
+        assert!(ctrl.tau_ext_estimate().is_some(), "{file}: [observer]");
+        let mut count = 0;
+        let mut contact_ticks = 0;
+        for k in 0..exp.ticks.min(1500) {
+            let state = *plant.state();
+            let cmd = if k < 2 {
+                *ctrl.answer(&state, 0)
+            } else {
+                let mut cmd = None;
+                count += allocations_in(|| cmd = Some(*ctrl.answer(&state, 0)));
+                cmd.expect("answered")
+            };
+            contact_ticks += ctrl.output().in_contact as u32;
+            plant.tick(Some(&cmd));
+        }
+        assert_eq!(
+            count, 0,
+            "{file} (observer: {observer}): {count} allocations"
+        );
+        if exp.controller.law() == "hybrid_force" {
+            assert!(
+                contact_ticks > 100,
+                "{file}: {contact_ticks} ticks in contact"
+            );
         }
     }
 }

@@ -283,6 +283,60 @@ fn cases() -> Vec<Case> {
             "experiment.clock",
             &["unknown variant `sometimes`", "`realtime`", "`lockstep`"],
         ),
+        // ---- contact control (issue 14): observer, impedance, hybrid force
+        exp(
+            "observer gain too high for the rate",
+            format!("{EXP}\n[observer]\ngain = 5000.0\n"),
+            Some("gain ="),
+            "observer.gain",
+            &[
+                "5000 1/s times the period 0.001 s is 5 ≥ 1",
+                "K_O < 1000 1/s",
+            ],
+        ),
+        exp(
+            "negative torque-rate limit of the impedance law",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"cartesian_impedance\"\nstiffness = 500.0\ntorque_rate_limit = -1.0",
+            ),
+            Some("torque_rate_limit"),
+            "controller",
+            &["controller.torque_rate_limit: must be finite and > 0, got -1"],
+        ),
+        exp(
+            "hybrid selection sized for another task space",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"hybrid_force\"\nkp = 100.0\nselection = [1, 0, 0]\nforce = 5.0\n\
+                 force_source = \"observer\"",
+            ),
+            Some("selection"),
+            "controller",
+            &["controller.selection has 3 entries, the task space has 2 axes"],
+        ),
+        exp(
+            "hybrid force profile going back in time",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"hybrid_force\"\nkp = 100.0\nselection = [1, 0]\n\
+                 force_profile = [[0.0, 1.0], [0.5, 2.0], [0.2, 3.0]]\nforce_source = \"observer\"",
+            ),
+            Some("force_profile"),
+            "controller",
+            &["controller.force_profile: row 2: times must start at ≥ 0 and increase"],
+        ),
+        exp(
+            "hybrid force from a sensor the experiment lacks",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"hybrid_force\"\nkp = 100.0\nselection = [1, 0]\nforce = 5.0\n\
+                 force_source = \"sensor\"",
+            ),
+            Some("force_source"),
+            "controller.force_source",
+            &["needs a force/torque sensor", "[sensor] frame"],
+        ),
         // ---- controller, trajectory
         exp(
             "DOF mismatch between controller gains and model",
