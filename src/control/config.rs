@@ -89,8 +89,8 @@ pub enum ControllerConfig {
     Adaptive(AdaptiveLawConfig),
     /// [`CartesianImpedance`].
     CartesianImpedance(ImpedanceLawConfig),
-    /// [`HybridForce`].
-    HybridForce(HybridLawConfig),
+    /// [`HybridForce`] (boxed: by far the largest table).
+    HybridForce(Box<HybridLawConfig>),
 }
 
 impl ControllerConfig {

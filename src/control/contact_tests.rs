@@ -143,7 +143,18 @@ pub(super) fn ee_position(model: &Model, q: &[f64]) -> Vector3<f64> {
     d.o_m_f[model.ee_frame].trans
 }
 
-pub(super) const PANDA_Q0: [f64; 7] = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+
+/// The Panda's ready pose (the shipped experiments' `q0`).
+pub(super) const PANDA_Q0: [f64; 7] = [
+    0.0,
+    -FRAC_PI_4,
+    0.0,
+    -3.0 * FRAC_PI_4,
+    0.0,
+    FRAC_PI_2,
+    FRAC_PI_4,
+];
 
 /// The Panda's tool moves along a quintic line to a target `d` behind a
 /// wall of stiffness `K_w` (normal −x, frictionless); with stiffness `K_c`

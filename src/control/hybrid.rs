@@ -51,6 +51,12 @@
 //! accelerating into the void under the feed-forward force; the motion
 //! directions go on tracking.
 //!
+//! **Reported target.** The law reports `x_d` with its force-axis
+//! components replaced by the measured position (`p_d + Ω_f (p − p_d)`),
+//! so the Cartesian tracking figures of a run are those of the motion
+//! directions; the force reference is reported separately
+//! ([`ControlOutput::force_ref`](super::ControlOutput::force_ref)).
+//!
 //! **Anti-windup.** The integral `F_I` does not integrate while out of
 //! contact or when the previous tick's torque saturated, and its norm is
 //! clamped to `force_integral_limit` [N] (default: the largest `|F_d|` of
@@ -589,6 +595,12 @@ impl Controller for HybridForce {
             return;
         };
         let k = self.s.k();
+        // Report the motion target only: along the force axes the measured
+        // position (so tracking statistics see the motion directions).
+        let x = self.s.c.data.o_m_f[self.s.c.frame].trans;
+        let pd = out.x_d_position;
+        let of = self.omega_f.fixed_view::<3, 3>(0, 0).into_owned();
+        out.x_d_position = pd + of * (x - pd);
         let mut xdd = self.s.target_acceleration()
             + self.s.kd.component_mul(&st.edot)
             + self.s.kp.component_mul(&st.e);

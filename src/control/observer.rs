@@ -233,9 +233,8 @@ impl MomentumObserver {
             return &self.r;
         }
         let dt = t - self.t_prev;
-        for i in 0..n {
-            self.integral[i] +=
-                dt * (tau[i] + 0.5 * (self.beta_prev[i] + self.beta[i]) + self.r[i]);
+        for (i, tau_i) in tau.iter().enumerate() {
+            self.integral[i] += dt * (tau_i + 0.5 * (self.beta_prev[i] + self.beta[i]) + self.r[i]);
             self.r[i] = self.gain[i] * (self.p[i] - self.p0[i] - self.integral[i]);
         }
         self.beta_prev.copy_from(&self.beta);
