@@ -49,7 +49,7 @@ EVENT_PEER_DEAD = 3
 PLANT_SILENCE_PERIODS = 200
 PLANT_SILENCE_MIN_NS = 500_000_000
 _BATCH_HEADER = ControllerBatch.records.offset
-_RECORD_SIZE = 424  # ctypes.sizeof(ControllerRecord), asserted in messages.py
+_RECORD_SIZE = 624  # ctypes.sizeof(ControllerRecord), asserted in messages.py
 _RECORD_CMD = 8
 # log_seq; then after the command: t_state_pub_ns, t_done_ns, manipulability,
 # state_flags, reserved (ControllerRecord, little-endian like the machine).

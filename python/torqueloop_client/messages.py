@@ -113,6 +113,14 @@ class ControllerRecord(ctypes.Structure):
         ("manipulability", ctypes.c_double),
         ("state_flags", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
+        # Contact and force laws of the built-in controller (left zero here):
+        # the observer's τ_ext estimate, the wrench reference and feedback,
+        # their flag bits.
+        ("tau_ext_estimate", _F64xN),
+        ("force_ref", ctypes.c_double * 6),
+        ("force_feedback", ctypes.c_double * 6),
+        ("contact_flags", ctypes.c_uint32),
+        ("reserved2", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -135,8 +143,8 @@ class ControllerBatch(ctypes.Structure):
         return "torqueloop::ControllerBatch"
 
 
-assert ctypes.sizeof(ControllerRecord) == 424
-assert ctypes.sizeof(ControllerBatch) == 16 + 424 * LOG_BATCH
+assert ctypes.sizeof(ControllerRecord) == 624
+assert ctypes.sizeof(ControllerBatch) == 16 + 624 * LOG_BATCH
 
 # (type, size, alignment) as in docs/PROTOCOL.md.
 LAYOUTS = [

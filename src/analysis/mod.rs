@@ -30,8 +30,8 @@
 //! the PNG/SVG figures.
 
 pub mod compare;
-pub mod estimates;
 pub mod contact;
+pub mod estimates;
 pub mod limits;
 pub mod plots;
 pub mod report;

@@ -427,7 +427,10 @@ impl Tick<'_> {
             cmd.set_q_d(q_d)?;
             cmd.set_qd_d(qd_d)?;
         }
-        let flow = self.client.link.send(&self.state, &mut cmd, f64::NAN)?;
+        let flow = self
+            .client
+            .link
+            .send(&self.state, &mut cmd, |r| r.manipulability = f64::NAN)?;
         if flow == Flow::Stop {
             self.client.done = true;
         }

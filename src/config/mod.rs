@@ -38,6 +38,9 @@
 //! radius = 0.1
 //! duration = 4.0
 //!
+//! [observer]                      # optional: momentum observer of τ_ext (control::ObserverConfig)
+//! gain = 50.0                     # K_O [1/s], one or one per joint
+//!
 //! [safety]                        # the plant's watchdog; every key optional
 //! watchdog_ms = 20                # no fresh command this long → safe mode (or watchdog_ticks = N)
 //! reaction = "damp"               # safe mode: "damp" | "hold" | "zero"
@@ -160,6 +163,9 @@ pub struct Experiment {
     pub out: Option<PathBuf>,
     /// `[safety]`: the plant's watchdog and safe mode.
     pub safety: Safety,
+    /// `[observer]`: the momentum observer's per-joint gains `K_O` [1/s],
+    /// when the file has the section or the law needs the observer.
+    pub observer: Option<nalgebra::DVector<f64>>,
     /// `[[environment.plane]]`: the contact planes (empty: free space),
     /// with the warnings of their stability check.
     pub environment: Environment,
@@ -207,6 +213,14 @@ impl Experiment {
         let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
         let safety = safety::settings::validate(raw.safety, &plant_model, &x.q0, period)
             .map_err(src.in_section("safety"))?;
+        let observer = match (raw.observer, raw.controller.needs_observer()) {
+            (Some(o), _) => Some(o),
+            (None, true) => Some(crate::control::ObserverConfig::default()),
+            (None, false) => None,
+        }
+        .map(|o| o.gains(controller_model.dof(), period))
+        .transpose()
+        .map_err(src.in_section("observer"))?;
         let (environment, sensor_frame) = environment::validate(
             &raw.environment,
             raw.sensor.as_ref(),
@@ -216,6 +230,13 @@ impl Experiment {
             period,
             &src,
         )?;
+        if raw.controller.needs_sensor() && sensor_frame.is_none() {
+            return Err(src.invalid(
+                &["controller", "force_source"],
+                "\"sensor\" needs a force/torque sensor: add [sensor] frame = \"...\" \
+                 (or use force_source = \"observer\")",
+            ));
+        }
         let exp = Experiment {
             path: path.to_path_buf(),
             text: text.to_string(),
@@ -237,6 +258,7 @@ impl Experiment {
             trajectory,
             out,
             safety,
+            observer,
             environment,
             sensor_frame,
         };
@@ -302,6 +324,14 @@ impl Experiment {
         let reference = self.reference().map_err(BuildError::Trajectory)?;
         build_controller(&self.controller, self.controller_model.clone(), reference)
             .map_err(BuildError::Control)
+    }
+
+    /// The momentum observer of `[observer]` on the controller's model
+    /// (`None` without the section, unless the law needs one).
+    pub fn build_observer(&self) -> Option<crate::control::MomentumObserver> {
+        self.observer.as_ref().map(|k| {
+            crate::control::MomentumObserver::new(self.controller_model.clone(), k.clone())
+        })
     }
 
     /// True when the controller's model deliberately differs from the plant's.

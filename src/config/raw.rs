@@ -39,6 +39,8 @@ pub(super) struct RawFile {
     #[serde(default)]
     pub safety: RawSafety,
     #[serde(default)]
+    pub observer: Option<crate::control::ObserverConfig>,
+    #[serde(default)]
     pub environment: RawEnvironment,
     #[serde(default)]
     pub sensor: Option<RawSensor>,

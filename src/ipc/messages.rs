@@ -637,7 +637,10 @@ mod tests {
 
     #[test]
     fn layout_is_fixed_and_padding_free() {
-        assert_eq!(size_of::<StateMsg>(), 32 + 3 * 8 * MAX_DOF + 3 * 8 + 8 + 6 * 8);
+        assert_eq!(
+            size_of::<StateMsg>(),
+            32 + 3 * 8 * MAX_DOF + 3 * 8 + 8 + 6 * 8
+        );
         assert_eq!(size_of::<StateMsg>(), 400);
         assert_eq!(align_of::<StateMsg>(), 8);
         assert_eq!(offset_of!(StateMsg, seq), 0);

@@ -19,6 +19,7 @@
 //! | `/controller/status`       | torqueloop_msgs/msg/ControllerStatus |
 //! | `/events`                  | torqueloop_msgs/msg/Event            |
 //! | `/histograms`              | torqueloop_msgs/msg/Histogram        |
+//! | `/controller/tau_ext_estimate` | sensor_msgs/msg/JointState (effort: the momentum observer's τ_ext, runs with `[observer]`) |
 //! | `/sensor/wrench`           | geometry_msgs/msg/WrenchStamped (the `[sensor]`'s reading, its frame) |
 //! | `/contact`                 | torqueloop_msgs/msg/Contact (true contact per plane) |
 //! | `/reference/wrench`        | geometry_msgs/msg/WrenchStamped (a force law's reference, world) |
@@ -45,6 +46,7 @@ pub const TOPIC_CONTROLLER_TIMING: &str = "/timing/controller";
 pub const TOPIC_CONTROLLER_STATUS: &str = "/controller/status";
 pub const TOPIC_EVENTS: &str = "/events";
 pub const TOPIC_HISTOGRAMS: &str = "/histograms";
+pub const TOPIC_TAU_EXT_ESTIMATE: &str = "/controller/tau_ext_estimate";
 pub const TOPIC_SENSOR_WRENCH: &str = "/sensor/wrench";
 pub const TOPIC_CONTACT: &str = "/contact";
 pub const TOPIC_REFERENCE_WRENCH: &str = "/reference/wrench";

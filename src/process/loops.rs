@@ -343,7 +343,13 @@ impl ControllerInstruments {
     /// Record one answer: `state` as received, `cmd` as published (with
     /// `t_sent_ns`), `done_ns` after publishing. Real-time safe.
     #[inline]
-    pub fn tick(&mut self, state: &StateMsg, cmd: &CommandMsg, done_ns: u64, manipulability: f64) {
+    pub fn tick(
+        &mut self,
+        state: &StateMsg,
+        cmd: &CommandMsg,
+        done_ns: u64,
+        fill: impl FnOnce(&mut ControllerRecord),
+    ) {
         let rx = cmd.t_state_received_ns;
         self.receive_latency
             .record(rx.saturating_sub(state.t_pub_ns));
@@ -353,15 +359,16 @@ impl ControllerInstruments {
         }
         self.prev_rx = Some(rx);
         if let Some(p) = &mut self.pipe {
-            p.push(ControllerRecord {
+            let mut rec = ControllerRecord {
                 log_seq: self.log_seq,
                 cmd: *cmd,
                 t_state_pub_ns: state.t_pub_ns,
                 t_done_ns: done_ns,
-                manipulability,
                 state_flags: state.flags,
-                reserved: 0,
-            });
+                ..ControllerRecord::zeroed()
+            };
+            fill(&mut rec);
+            p.push(rec);
         }
         self.log_seq += 1;
     }
@@ -1268,18 +1275,20 @@ impl ControllerLink {
     }
 
     /// Publish `cmd`, the answer to `state` (as returned by
-    /// [`wait`](Self::wait)); its `t_sent_ns` is set. `manipulability` goes
-    /// to the log (NaN if not computed). [`Flow::Stop`] after the final
-    /// state. Real-time safe.
+    /// [`wait`](Self::wait)); its `t_sent_ns` is set. `fill` completes the
+    /// log's [`ControllerRecord`] beyond the command and its timing (the
+    /// manipulability, an observer's estimate, a force reference); it runs
+    /// only when there is a log. [`Flow::Stop`] after the final state.
+    /// Real-time safe when `fill` is.
     pub fn send(
         &mut self,
         state: &StateMsg,
         cmd: &mut CommandMsg,
-        manipulability: f64,
+        fill: impl FnOnce(&mut ControllerRecord),
     ) -> Result<Flow, ProcessError> {
         cmd.t_sent_ns = self.commands.publish_now(cmd)?;
         let done = now_ns();
-        self.ins.tick(state, cmd, done, manipulability);
+        self.ins.tick(state, cmd, done, fill);
         self.last_cmd = *cmd;
         self.ticks += 1;
         self.last_seq = Some(state.seq);
@@ -1349,7 +1358,7 @@ impl ControllerLoop {
     /// plant (see [`ControllerLink::new`]; apply the real-time settings
     /// after this). Not real-time safe.
     pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
-        let core = ControllerCore::new(exp.build_controller()?);
+        let core = ControllerCore::of(exp)?;
         let link = ControllerLink::new(LinkSetup::of(exp, opts))?;
         let estimates = match core.parameter_estimate() {
             Some(_) => Some(super::estimates::EstimateSource::new(telemetry(exp, opts)?)),
@@ -1388,8 +1397,8 @@ impl ControllerLoop {
                     cmd.tau[0] = f64::NAN;
                 }
                 let mut cmd = *cmd;
-                let m = self.core.output().manipulability;
-                let flow = self.link.send(&state, &mut cmd, m)?;
+                let core = &self.core;
+                let flow = self.link.send(&state, &mut cmd, |r| core.fill_record(r))?;
                 if let (Some(e), Some(est)) = (&mut self.estimates, self.core.parameter_estimate())
                 {
                     e.tick(&state, cmd.t_sent_ns, &est);
