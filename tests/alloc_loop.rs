@@ -120,7 +120,8 @@ fn ticks_allocate_in(exp: Experiment, strategy: WaitStrategy, warmup: u64) -> u6
     assert_eq!(
         estimates > 0,
         estimating,
-        "{file}: {estimates} estimate batches"
+        "{}: {estimates} estimate batches",
+        exp.name
     );
     // (A subscriber that stays would be waited for, to acknowledge.)
     drop(recorder);
