@@ -810,6 +810,17 @@ fn plots_and_report_are_written_and_decode() {
             "{fig}"
         );
         assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        if fig == "latency_percentiles" {
+            // A log latency axis with the marked percentiles.
+            for text in [
+                "latency [µs] (log scale)",
+                "\np50\n",
+                "\np99\n",
+                "\np99.9\n",
+            ] {
+                assert!(svg.contains(text), "{fig}: {text}");
+            }
+        }
         assert!(
             svg.contains("<text")
                 && svg.matches("<polyline").count() + svg.matches("<path").count() > 0

@@ -22,6 +22,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::RunAnalysis;
 use super::report::num;
@@ -298,17 +299,73 @@ fn tick_label(v: f64, span: f64) -> String {
     }
 }
 
-fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
+/// How a legend entry is drawn.
+#[derive(Clone, Copy, Debug)]
+enum Mark {
+    Line(RGBColor, u32),
+    Dashed(RGBColor, u32),
+    Dot(RGBColor),
+    Triangle(RGBColor),
+}
+
+/// Width [px] of a legend strip for `labels` (the longest label, its
+/// marker and the margins), at most `max`.
+fn legend_width<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    labels: &[&str],
+    max: u32,
+) -> u32 {
+    let font: TextStyle = (FONT, 14).into();
+    let text = labels
+        .iter()
+        .map(|l| {
+            area.estimate_text_size(l, &font)
+                .map_or(8 * l.len() as u32, |s| s.0)
+        })
+        .max()
+        .unwrap_or(0);
+    (text + 50).min(max)
+}
+
+/// The legend as a column of entries in `area` (a strip beside the chart,
+/// so it never hides data), starting `top` px down.
+fn legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Mark)],
+    top: i32,
 ) -> Res {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.5))
-        .label_font((FONT, 14))
-        .draw()
-        .map_err(err)
+    let font = (FONT, 14).into_font().color(&BLACK);
+    for (k, (label, mark)) in entries.iter().enumerate() {
+        let y = top + 20 * k as i32;
+        let (x0, x1) = (6, 30);
+        match *mark {
+            Mark::Line(c, w) => area
+                .draw(&PathElement::new(vec![(x0, y), (x1, y)], c.stroke_width(w)))
+                .map_err(err)?,
+            Mark::Dashed(c, w) => {
+                for s in [x0, x0 + 10, x0 + 20] {
+                    area.draw(&PathElement::new(
+                        vec![(s, y), ((s + 6).min(x1), y)],
+                        c.stroke_width(w),
+                    ))
+                    .map_err(err)?;
+                }
+            }
+            Mark::Dot(c) => area
+                .draw(&Circle::new(((x0 + x1) / 2, y), 5, c.filled()))
+                .map_err(err)?,
+            Mark::Triangle(c) => area
+                .draw(&TriangleMarker::new(((x0 + x1) / 2, y), 6, c.filled()))
+                .map_err(err)?,
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x1 + 8, y),
+            font.pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
+        .map_err(err)?;
+    }
+    Ok(())
 }
 
 /// How a signal is drawn.
@@ -345,7 +402,28 @@ fn time_panel<DB: DrawingBackend>(
         hi = hi.max(*y);
     }
     let (lo, hi) = padded(lo, hi);
-    let mut chart = ChartBuilder::on(area)
+    let mut entries: Vec<(String, Mark)> = lines
+        .iter()
+        .map(|(label, _, c, style)| {
+            let mark = match style {
+                Style::Dashed => Mark::Dashed(*c, 2),
+                _ => Mark::Line(*c, 3),
+            };
+            (label.clone(), mark)
+        })
+        .collect();
+    entries.extend(
+        hlines
+            .iter()
+            .filter_map(|(l, _, c)| l.as_ref().map(|l| (l.clone(), Mark::Dashed(*c, 2)))),
+    );
+    let labels: Vec<&str> = entries.iter().map(|e| e.0.as_str()).collect();
+    let (w, _) = area.dim_in_pixel();
+    // The same width for every panel of a figure with short labels, so
+    // their time axes line up.
+    let lw = legend_width(area, &labels, w / 3).max(150).min(w / 3);
+    let (area, strip) = area.split_horizontally(w.saturating_sub(lw));
+    let mut chart = ChartBuilder::on(&area)
         .caption(title, (FONT, 17))
         .margin(8)
         .x_label_area_size(38)
@@ -363,33 +441,33 @@ fn time_panel<DB: DrawingBackend>(
         .light_line_style(BLACK.mix(0.06))
         .draw()
         .map_err(err)?;
-    for (label, s, c, style) in lines {
+    for (_, s, c, style) in lines {
         let c = *c;
         let pts = s.mean_points();
-        let drawn =
-            match style {
-                Style::Smooth => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
-                Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
-                Style::Dashed => {
-                    chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
-                }
-                Style::Envelope => {
-                    chart
-                        .draw_series(s.ranges().into_iter().filter(|r| r.2 > r.1).map(
-                            |(t, a, b)| PathElement::new(vec![(t, a), (t, b)], c.stroke_width(1)),
-                        ))
-                        .map_err(err)?;
-                    chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))
-                }
+        match style {
+            Style::Smooth => chart.draw_series(LineSeries::new(pts, c.stroke_width(2))),
+            Style::Thin => chart.draw_series(LineSeries::new(pts, c.stroke_width(1))),
+            Style::Dashed => {
+                chart.draw_series(DashedLineSeries::new(pts, 10, 6, c.stroke_width(2)))
             }
-            .map_err(err)?;
-        drawn
-            .label(label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3)));
+            Style::Envelope => {
+                chart
+                    .draw_series(
+                        s.ranges()
+                            .into_iter()
+                            .filter(|r| r.2 > r.1)
+                            .map(|(t, a, b)| {
+                                PathElement::new(vec![(t, a), (t, b)], c.stroke_width(1))
+                            }),
+                    )
+                    .map_err(err)?;
+                chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))
+            }
+        }
+        .map_err(err)?;
     }
-    for (label, y, c) in hlines {
-        let c = *c;
-        let drawn = chart
+    for (_, y, c) in hlines {
+        chart
             .draw_series(DashedLineSeries::new(
                 vec![(t0, *y), (t1, *y)],
                 8,
@@ -397,16 +475,23 @@ fn time_panel<DB: DrawingBackend>(
                 c.stroke_width(2),
             ))
             .map_err(err)?;
-        if let Some(label) = label {
-            drawn.label(label.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
-            });
-        }
     }
-    if !lines.is_empty() {
-        legend(&mut chart)?;
-    }
-    Ok(())
+    // Below the chart's caption, beside the plotting area.
+    legend_strip(&strip, &entries, 40)
+}
+
+/// The first of `units` (name, factor from the base unit, growing) in
+/// which the largest |value| of `s` is at least 0.5, else the last.
+fn scale_unit(s: &Series, units: &[(&'static str, f64)]) -> (&'static str, f64) {
+    let peak = s
+        .value_range()
+        .map_or(0.0, |(lo, hi)| lo.abs().max(hi.abs()));
+    units
+        .iter()
+        .find(|(_, k)| peak * k >= 0.5)
+        .or(units.last())
+        .copied()
+        .unwrap_or(("", 1.0))
 }
 
 fn joint_name(run: &RunAnalysis, i: usize) -> String {
@@ -437,7 +522,16 @@ impl Figure for Joints<'_> {
         (1400, 60 + 300 * rows as u32)
     }
     fn title(&self) -> String {
-        "Joint positions q and references q_d".into()
+        if self
+            .run
+            .joint
+            .as_ref()
+            .is_some_and(|j| j.reference_is_posture)
+        {
+            "Joint positions q and the law's null-space posture q_d".into()
+        } else {
+            "Joint positions q and references q_d".into()
+        }
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
         let root = framed(root, &self.title(), self.caption)?;
@@ -447,7 +541,7 @@ impl Figure for Joints<'_> {
         let unit = unit_of(self.run);
         for (i, area) in panels.iter().enumerate().take(p.q.len()) {
             let name = joint_name(self.run, i);
-            let mut lines = vec![(format!("q ({name})"), &p.q[i], ACT_COLOR, Style::Smooth)];
+            let mut lines = vec![("q".to_string(), &p.q[i], ACT_COLOR, Style::Smooth)];
             if let Some(qd) = p.q_d.get(i).filter(|s| !s.is_empty()) {
                 let label = if self
                     .run
@@ -455,7 +549,7 @@ impl Figure for Joints<'_> {
                     .as_ref()
                     .is_some_and(|j| j.reference_is_posture)
                 {
-                    "q_d (null-space posture)"
+                    "q_d (posture)"
                 } else {
                     "q_d"
                 };
@@ -505,17 +599,26 @@ impl Figure for Errors<'_> {
             };
             rows.push((t.into(), format!("e [{}]", unit_of(self.run)), joint_lines));
         }
-        if let Some(s) = &p.cartesian_error {
+        // Small errors in a unit that keeps the ticks short (µm, mrad).
+        let cartesian = p.cartesian_error.as_ref().map(|s| {
+            let (unit, k) = scale_unit(s, &[("m", 1.0), ("mm", 1e3), ("µm", 1e6)]);
+            (unit, s.scaled(k))
+        });
+        let orientation = p.orientation_error.as_ref().map(|s| {
+            let (unit, k) = scale_unit(s, &[("rad", 1.0), ("mrad", 1e3), ("µrad", 1e6)]);
+            (unit, s.scaled(k))
+        });
+        if let Some((unit, s)) = &cartesian {
             rows.push((
                 "Cartesian position error ‖p_d − p‖".into(),
-                "‖e_p‖ [m]".into(),
+                format!("‖e_p‖ [{unit}]"),
                 vec![("position".into(), s, ACT_COLOR, Style::Envelope)],
             ));
         }
-        if let Some(s) = &p.orientation_error {
+        if let Some((unit, s)) = &orientation {
             rows.push((
                 "Orientation error (angle of R_d Rᵀ)".into(),
-                "θ [rad]".into(),
+                format!("θ [{unit}]"),
                 vec![("orientation".into(), s, color(4), Style::Envelope)],
             ));
         }
@@ -598,16 +701,23 @@ fn plane_axes(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3], String, String) {
 
 impl Figure for EePath<'_> {
     fn size(&self) -> (u32, u32) {
-        (1000, 1000)
+        (1200, 1000)
     }
     fn title(&self) -> String {
         "End-effector path vs reference".into()
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
-        root.fill(&WHITE).map_err(err)?;
+        let root = framed(root, &self.title(), self.caption)?;
         let Some(path) = &self.run.plot.path else {
             return Ok(());
         };
+        // A square chart and the legend beside it.
+        let (_, h) = root.dim_in_pixel();
+        let (root, strip) = root.split_horizontally(h);
+        let mut entries = vec![
+            ("reference p_d".to_string(), Mark::Dashed(REF_COLOR, 3)),
+            ("end effector p".to_string(), Mark::Line(ACT_COLOR, 3)),
+        ];
         let refs: Vec<[f64; 3]> = path.points.iter().map(|p| p.1).collect();
         let (u, v, ul, vl) = plane_axes(&refs);
         let proj = |p: &[f64; 3]| {
@@ -639,8 +749,7 @@ impl Figure for EePath<'_> {
         } else {
             (1.0, 0.0, 0.0)
         };
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("{} — {}", self.title(), self.caption), (FONT, 22))
+        let mut chart = ChartBuilder::on(&root)
             .margin(12)
             .x_label_area_size(45)
             .y_label_area_size(80)
@@ -664,31 +773,21 @@ impl Figure for EePath<'_> {
                 6,
                 REF_COLOR.stroke_width(3),
             ))
-            .map_err(err)?
-            .label("reference p_d")
-            .legend(|(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], REF_COLOR.stroke_width(3))
-            });
+            .map_err(err)?;
         chart
             .draw_series(LineSeries::new(a.clone(), ACT_COLOR.stroke_width(2)))
-            .map_err(err)?
-            .label("end effector p")
-            .legend(|(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], ACT_COLOR.stroke_width(3))
-            });
+            .map_err(err)?;
         if let (Some(s), Some(e)) = (a.first(), a.last()) {
             chart
                 .draw_series([Circle::new(*s, 6, ACT_COLOR.filled())])
-                .map_err(err)?
-                .label("start")
-                .legend(|(x, y)| Circle::new((x + 11, y), 5, ACT_COLOR.filled()));
+                .map_err(err)?;
             chart
                 .draw_series([TriangleMarker::new(*e, 8, BLACK.filled())])
-                .map_err(err)?
-                .label("end")
-                .legend(|(x, y)| TriangleMarker::new((x + 11, y), 6, BLACK.filled()));
+                .map_err(err)?;
+            entries.push(("start".into(), Mark::Dot(ACT_COLOR)));
+            entries.push(("end".into(), Mark::Triangle(BLACK)));
         }
-        legend(&mut chart)
+        legend_strip(&strip, &entries, 24)
     }
 }
 
@@ -712,21 +811,37 @@ impl Figure for Effort<'_> {
         let panels = root.split_evenly(grid(p.tau.len()));
         for (i, area) in panels.iter().enumerate().take(p.tau.len()) {
             let name = joint_name(self.run, i);
-            let lines = vec![(format!("τ ({name})"), &p.tau[i], color(i), Style::Thin)];
+            let lines = vec![("τ".to_string(), &p.tau[i], color(i), Style::Thin)];
             let limit = self
                 .run
                 .effort
                 .limits
                 .as_ref()
                 .and_then(|l| l.get(i).copied().flatten());
-            let h: Vec<(Option<String>, f64, RGBColor)> = match limit {
-                Some(l) => vec![
-                    (Some(format!("±limit {}", num(l))), l, BLACK),
-                    (None, -l, BLACK),
-                ],
-                None => Vec::new(),
+            let peak = p.tau[i]
+                .value_range()
+                .map_or(0.0, |(lo, hi)| lo.abs().max(hi.abs()));
+            // Limits far beyond the torque would flatten it against zero:
+            // then the panel's title says how far the peak is from them.
+            let (title, h): (String, Vec<(Option<String>, f64, RGBColor)>) = match limit {
+                Some(l) if peak >= 0.25 * l => (
+                    name,
+                    vec![
+                        (Some(format!("±limit {} N·m", num(l))), l, BLACK),
+                        (None, -l, BLACK),
+                    ],
+                ),
+                Some(l) => (
+                    format!(
+                        "{name} (limit ±{} N·m off scale; peak |τ| {:.0} % of it)",
+                        num(l),
+                        100.0 * peak / l
+                    ),
+                    Vec::new(),
+                ),
+                None => (name, Vec::new()),
             };
-            time_panel(area, &name, "τ [N·m]", &lines, &h, t)?;
+            time_panel(area, &title, "τ [N·m]", &lines, &h, t)?;
         }
         Ok(())
     }
@@ -754,12 +869,7 @@ impl Figure for Lateness<'_> {
             root,
             &title,
             "lateness [µs]",
-            &[(
-                "wake-up lateness (min/max per bucket)".into(),
-                s,
-                ACT_COLOR,
-                Style::Envelope,
-            )],
+            &[("min–max".into(), s, ACT_COLOR, Style::Envelope)],
             &[],
             None,
         )
@@ -782,6 +892,33 @@ fn percentile_label(x: f64) -> String {
     format!("{s}%")
 }
 
+/// A latency tick label in µs: "0.5", "20", "1 000", "24 000".
+fn us_label(v: f64) -> String {
+    if !v.is_finite() || v <= 0.0 {
+        return "0".into();
+    }
+    if v < 1.0 {
+        let s = format!("{v:.3}");
+        return s.trim_end_matches('0').trim_end_matches('.').to_string();
+    }
+    let digits = format!("{:.0}", v);
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push('\u{2009}');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The percentiles marked on the plot: (label, p, x = 1/(1 − p)).
+const MARKED: [(&str, f64, f64); 3] = [
+    ("p50", 0.5, 2.0),
+    ("p99", 0.99, 100.0),
+    ("p99.9", 0.999, 1000.0),
+];
+
 impl Figure for Percentiles<'_> {
     fn size(&self) -> (u32, u32) {
         (1400, 800)
@@ -790,12 +927,21 @@ impl Figure for Percentiles<'_> {
         "Latency by percentile".into()
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
-        root.fill(&WHITE).map_err(err)?;
-        let curves: Vec<(String, Vec<(f64, f64)>)> = self
+        let rows: Vec<_> = self
             .run
             .latency
             .iter()
             .filter(|r| r.curve.len() >= 2)
+            .collect();
+        // One source for all: say it once, in the caption.
+        let one_source = rows.windows(2).all(|w| w[0].source == w[1].source);
+        let caption = match rows.first() {
+            Some(r) if one_source => format!("{}, from the {}s", self.caption, r.source.label()),
+            _ => self.caption.to_string(),
+        };
+        let root = framed(root, &self.title(), &caption)?;
+        let curves: Vec<(String, Vec<(f64, f64)>, [f64; 3], f64)> = rows
+            .iter()
             .map(|r| {
                 let count = r.stats.count.max(2) as f64;
                 let pts: Vec<(f64, f64)> = r
@@ -812,7 +958,14 @@ impl Figure for Percentiles<'_> {
                         )
                     })
                     .collect();
-                (format!("{} ({})", r.key, r.source.label()), pts)
+                let label = if one_source {
+                    r.key.clone()
+                } else {
+                    format!("{} ({})", r.key, r.source.label())
+                };
+                let s = &r.stats;
+                let marks = [s.p50_ns, s.p99_ns, s.p999_ns].map(|v| v as f64 / 1e3);
+                (label, pts, marks, count)
             })
             .collect();
         let x_max = curves
@@ -821,47 +974,84 @@ impl Figure for Percentiles<'_> {
             .fold(10.0f64, f64::max)
             .max(10.0);
         let x_max = 10f64.powf(x_max.log10().ceil());
-        let y_max = curves
+        // A log y axis (as HdrHistogram's plotter): the tail and the body
+        // are both readable. Zeros sit on the axis's floor.
+        let positive = curves
             .iter()
             .flat_map(|c| c.1.iter().map(|p| p.1))
-            .fold(0.0f64, f64::max);
-        let y_max = if y_max > 0.0 { y_max * 1.08 } else { 1.0 };
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("{} — {}", self.title(), self.caption), (FONT, 22))
+            .filter(|v| *v > 0.0 && v.is_finite());
+        let (lo, hi) = positive.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+        let (y_lo, y_hi) = if hi > 0.0 {
+            (lo / 1.5, hi * 1.6)
+        } else {
+            (0.1, 10.0)
+        };
+        let labels: Vec<&str> = curves.iter().map(|c| c.0.as_str()).collect();
+        let (w, _) = root.dim_in_pixel();
+        let lw = legend_width(&root, &labels, w / 3).max(250);
+        let (area, strip) = root.split_horizontally(w.saturating_sub(lw));
+        let mut chart = ChartBuilder::on(&area)
             .margin(12)
+            .margin_right(36)
             .x_label_area_size(48)
             .y_label_area_size(80)
-            .build_cartesian_2d((1.0..x_max).log_scale(), 0.0..y_max)
+            .build_cartesian_2d((1.0..x_max).log_scale(), (y_lo..y_hi).log_scale())
             .map_err(err)?;
         chart
             .configure_mesh()
             .x_desc("percentile (log scale of 1/(1 − p))")
-            .y_desc("latency [µs]")
+            .y_desc("latency [µs] (log scale)")
             .axis_desc_style((FONT, 15))
             .label_style((FONT, 13))
             .x_label_formatter(&|x| percentile_label(*x))
-            .y_label_formatter(&|v| tick_label(*v, y_max))
+            .y_label_formatter(&|v| us_label(*v))
             .light_line_style(BLACK.mix(0.06))
             .draw()
             .map_err(err)?;
-        for (i, (label, pts)) in curves.iter().enumerate() {
+        for (label, _, x) in MARKED {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x, y_lo), (x, y_hi)],
+                    6,
+                    6,
+                    BLACK.mix(0.55).stroke_width(1),
+                ))
+                .map_err(err)?;
+            chart
+                .draw_series([Text::new(
+                    label.to_string(),
+                    (x * 1.08, y_hi / 1.15),
+                    (FONT, 14).into_font().color(&BLACK),
+                )])
+                .map_err(err)?;
+        }
+        let floor = |v: f64| v.max(y_lo);
+        for (i, (_, pts, marks, count)) in curves.iter().enumerate() {
             let c = color(i);
             chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(err)?
-                .label(label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3))
-                });
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|&(x, v)| (x, floor(v))),
+                    c.stroke_width(2),
+                ))
+                .map_err(err)?;
+            // The marked percentiles the histogram has enough values for.
+            chart
+                .draw_series(
+                    MARKED
+                        .iter()
+                        .zip(marks)
+                        .filter(|((_, _, x), _)| *x <= *count)
+                        .map(|((_, _, x), v)| Circle::new((*x, floor(*v)), 4, c.filled())),
+                )
+                .map_err(err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.5))
-            .label_font((FONT, 14))
-            .draw()
-            .map_err(err)
+        let mut entries: Vec<(String, Mark)> = curves
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (c.0.clone(), Mark::Line(color(i), 3)))
+            .collect();
+        entries.push(("● p50, p99, p99.9 of each".into(), Mark::Dashed(BLACK, 1)));
+        legend_strip(&strip, &entries, 24)
     }
 }
 
@@ -888,6 +1078,28 @@ mod tests {
         assert_eq!(tick_label(-3.4e-21, 1e-5), "0");
         assert_eq!(tick_label(2e-5, 1e-4), "2.0e-5");
         assert!(padded(1.0, 1.0).0 < 1.0);
+        assert_eq!(us_label(0.5), "0.5");
+        assert_eq!(us_label(20.0), "20");
+        assert_eq!(us_label(1000.0), "1\u{2009}000");
+        assert_eq!(us_label(24_000.0), "24\u{2009}000");
+    }
+
+    #[test]
+    fn small_errors_get_a_unit_with_short_ticks() {
+        let mut s = Series::new(16);
+        s.push(0, 0.0, 1.4e-5);
+        s.push(1, 0.001, -2e-6);
+        let units = [("m", 1.0), ("mm", 1e3), ("µm", 1e6)];
+        assert_eq!(scale_unit(&s, &units), ("µm", 1e6));
+        let um = s.scaled(1e6);
+        let (lo, hi) = um.value_range().unwrap();
+        assert!(
+            (lo + 2.0).abs() < 1e-9 && (hi - 14.0).abs() < 1e-9,
+            "{lo} {hi}"
+        );
+        let mut big = Series::new(16);
+        big.push(0, 0.0, 0.7);
+        assert_eq!(scale_unit(&big, &units).0, "m");
     }
 
     #[test]

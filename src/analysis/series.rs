@@ -141,6 +141,21 @@ impl Series {
         Some((self.buckets.first()?.t, self.buckets.last()?.t))
     }
 
+    /// The same signal with every value multiplied by `k` (a change of
+    /// unit; `k` > 0 keeps min below max).
+    pub fn scaled(&self, k: f64) -> Series {
+        let mut out = self.clone();
+        for b in &mut out.buckets {
+            b.min *= k;
+            b.max *= k;
+            b.sum *= k;
+            if k < 0.0 {
+                std::mem::swap(&mut b.min, &mut b.max);
+            }
+        }
+        out
+    }
+
     /// (min, max) of all values.
     pub fn value_range(&self) -> Option<(f64, f64)> {
         let mut it = self.buckets.iter();
