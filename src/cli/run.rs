@@ -115,6 +115,12 @@ pub struct RunArgs {
     pub json_dir: Option<PathBuf>,
     #[command(flatten)]
     pub inject: InjectArgs,
+    /// Serve the run live to Foxglove (WebSocket, default 127.0.0.1:8765)
+    /// from the recorder: the log's channels, decimated twins, /tf and the
+    /// robot description. Open it in Foxglove: Open connection → ws://ADDR.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = crate::process::live::DEFAULT_LIVE_ADDR)]
+    pub live: Option<String>,
 }
 
 /// Test hooks (hidden from `--help`): fault injection in the controller.
@@ -377,12 +383,23 @@ pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `torqueloop record --config EXP.toml [--out FILE.mcap]`.
+/// `torqueloop record --config EXP.toml [--out FILE.mcap]`, or
+/// `torqueloop record --attach EXP.toml` to join a running experiment.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
     /// Experiment file.
-    #[arg(long)]
-    pub config: PathBuf,
+    #[arg(long, required_unless_present = "attach", conflicts_with = "attach")]
+    pub config: Option<PathBuf>,
+    /// Join the experiment of this file that is already running, from its
+    /// next tick (a second recorder, e.g. to watch it live with --live);
+    /// the log defaults to `runs/<experiment>-attached.mcap`.
+    #[arg(long, value_name = "EXPERIMENT.toml")]
+    pub attach: Option<PathBuf>,
+    /// Serve the recording live to Foxglove (WebSocket, default
+    /// 127.0.0.1:8765).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = crate::process::live::DEFAULT_LIVE_ADDR)]
+    pub live: Option<String>,
     #[command(flatten)]
     pub overrides: OverrideArgs,
     /// Also write the recorder's statistics as JSON to this file.
@@ -407,9 +424,26 @@ fn recorder_error(e: recorder::RecordError) -> anyhow::Error {
 
 /// `torqueloop record`.
 pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
-    let exp = load(&args.config, &args.overrides)?;
-    let out = log_path(&exp);
-    let stats = recorder::run_recorder(&exp, &out, || {}).map_err(recorder_error)?;
+    let (config, attach) = match (&args.config, &args.attach) {
+        (_, Some(a)) => (a, true),
+        (Some(c), None) => (c, false),
+        (None, None) => return bad_input("record needs --config EXP.toml or --attach EXP.toml"),
+    };
+    let exp = load(config, &args.overrides)?;
+    let out = if attach && exp.out.is_none() {
+        PathBuf::from("runs").join(format!("{}-attached.mcap", exp.name))
+    } else {
+        log_path(&exp)
+    };
+    let live = match &args.live {
+        Some(a) => Some(
+            crate::process::live::parse_addr(a)
+                .map_err(|e| anyhow::Error::new(BadInput(e.into())))?,
+        ),
+        None => None,
+    };
+    let opts = recorder::RecorderOptions { live, attach };
+    let stats = recorder::run_recorder_with(&exp, &out, &opts, || {}).map_err(recorder_error)?;
     println!(
         "record: {} messages to {} ({} plant + {} controller records, {} dropped, {} reports){}{}",
         stats.messages,
@@ -432,6 +466,12 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
         100.0 * stats.cpu_s / stats.wall_s.max(1e-9),
         stats.hgrm_files.len()
     );
+    if let Some(l) = &stats.live {
+        println!(
+            "record: live view: {} connections, {} messages served (+{} decimated), {} live-view drops (the log's drops are counted above)",
+            l.connections, l.forwarded, l.decimated, l.queue_dropped
+        );
+    }
     if let Some(path) = &args.summary_json {
         write_json(path, &serde_json::to_value(&stats)?)?;
     }
@@ -468,6 +508,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         return bad_input(format!("{}: no such experiment file", path.display()));
     }
     let exp = load(&path, &args.overrides)?;
+    if args.live.is_some() && args.no_record {
+        return bad_input("--live is served by the recorder: it cannot go with --no-record");
+    }
+    if let Some(a) = &args.live {
+        crate::process::live::parse_addr(a).map_err(|e| anyhow::Error::new(BadInput(e.into())))?;
+    }
     let log = (!args.no_record).then(|| log_path(&exp));
     println!(
         "run: experiment {:?} ({} law, {} Hz, {} s, {:?} clock), robot {}, log {}",
@@ -486,7 +532,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         recorder_overrides: log.map(|out| {
             let mut over = args.overrides.clone();
             over.out = Some(out);
-            over.to_args()
+            let mut a = over.to_args();
+            if let Some(live) = &args.live {
+                a.extend(["--live".into(), live.clone()]);
+            }
+            a
         }),
         json_dir: args.json_dir.clone(),
         controller_args: args.inject.to_args(),

@@ -7,6 +7,8 @@
 //! * [`writer`]: [`writer::McapLog`], the recorder's MCAP writer (chunked,
 //!   zstd on the writer's own thread, indexed, chunks closed at least every
 //!   100 ms so a killed recorder loses at most that much).
+//! * [`scene`]: the 3D scene — the robot description (a URDF with
+//!   primitive visuals generated from the model) and `/tf`.
 //! * [`reader`]: streaming reading of a log (finalized, unfinished or cut
 //!   mid-chunk) and allocation-free CDR views of its messages.
 //!
@@ -16,4 +18,5 @@
 pub mod events;
 pub mod reader;
 pub mod ros;
+pub mod scene;
 pub mod writer;

@@ -63,6 +63,23 @@ struct Channels {
     histograms: u16,
 }
 
+/// A channel of the log: what a live view needs to serve the same data.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    /// Schema name, e.g. `sensor_msgs/msg/JointState`.
+    pub schema_name: String,
+    /// The `ros2msg` schema text.
+    pub schema: String,
+}
+
+/// Sees every message the log writes (its channel id, log time and CDR
+/// bytes), right after it is written: the live view's hook. Must not block.
+pub trait Tap: Send {
+    fn message(&mut self, channel: u16, log_time: u64, cdr: &[u8]);
+}
+
 /// Messages written per topic.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct WrittenCounts {
@@ -82,6 +99,12 @@ pub struct McapLog<W: Write + Seek> {
     counts: WrittenCounts,
     event_seq: u32,
     histogram_seq: u32,
+    /// Every channel, in id order.
+    channels: Vec<ChannelInfo>,
+    tf: u16,
+    robot_description: u16,
+    tf_seq: u32,
+    tap: Option<Box<dyn Tap>>,
 }
 
 impl McapLog<BufWriter<File>> {
@@ -110,13 +133,23 @@ impl<W: Write + Seek> McapLog<W> {
     pub fn new(w: W, info: LogInfo) -> Result<Self, LogError> {
         let mut w = options().create(w)?;
         let mut schema_ids = BTreeMap::new();
-        for (name, def) in schemas() {
+        let mut schema_defs = BTreeMap::new();
+        for (name, def) in schemas().into_iter().chain(super::scene::schemas()) {
             let id = w.add_schema(name, SCHEMA_ENCODING, def.as_bytes())?;
             schema_ids.insert(name, id);
+            schema_defs.insert(name, def);
         }
         let none = BTreeMap::new();
+        let mut channels = Vec::new();
         let mut channel = |topic: &str, ty: &str| -> Result<u16, LogError> {
-            Ok(w.add_channel(schema_ids[ty], topic, MESSAGE_ENCODING, &none)?)
+            let id = w.add_channel(schema_ids[ty], topic, MESSAGE_ENCODING, &none)?;
+            channels.push(ChannelInfo {
+                id,
+                topic: topic.to_string(),
+                schema_name: ty.to_string(),
+                schema: schema_defs[ty].clone(),
+            });
+            Ok(id)
         };
         let ch = Channels {
             joint_states: channel(TOPIC_JOINT_STATES, JointState::NAME)?,
@@ -129,6 +162,11 @@ impl<W: Write + Seek> McapLog<W> {
             events: channel(TOPIC_EVENTS, Event::NAME)?,
             histograms: channel(TOPIC_HISTOGRAMS, Histogram::NAME)?,
         };
+        let tf = channel(super::scene::TOPIC_TF, super::scene::TfMessage::NAME)?;
+        let robot_description = channel(
+            super::scene::TOPIC_ROBOT_DESCRIPTION,
+            super::scene::RosString::NAME,
+        )?;
         let js = JointState {
             name: info.joint_names.clone(),
             ..JointState::default()
@@ -150,7 +188,61 @@ impl<W: Write + Seek> McapLog<W> {
             counts: WrittenCounts::default(),
             event_seq: 0,
             histogram_seq: 0,
+            channels,
+            tf,
+            robot_description,
+            tf_seq: 0,
+            tap: None,
         })
+    }
+
+    /// Every channel of the log.
+    pub fn channels(&self) -> &[ChannelInfo] {
+        &self.channels
+    }
+
+    /// Hand every message written from now on to `tap` as well.
+    pub fn set_tap(&mut self, tap: Box<dyn Tap>) {
+        self.tap = Some(tap);
+    }
+
+    /// A `/tf` message at plant tick `seq` (its log time).
+    pub fn write_tf(
+        &mut self,
+        msg: &super::scene::TfMessage,
+        seq: u64,
+        publish_time: u64,
+    ) -> Result<(), LogError> {
+        let n = self.tf_seq;
+        self.tf_seq += 1;
+        let t = self.log_time(seq);
+        self.put(
+            self.tf,
+            super::scene::TOPIC_TF,
+            n as u64,
+            t,
+            publish_time,
+            msg,
+        )
+    }
+
+    /// The `/robot_description` message (the URDF text) at log time 0.
+    pub fn write_robot_description(
+        &mut self,
+        urdf: &str,
+        publish_time: u64,
+    ) -> Result<(), LogError> {
+        let msg = super::scene::RosString {
+            data: urdf.to_string(),
+        };
+        self.put(
+            self.robot_description,
+            super::scene::TOPIC_ROBOT_DESCRIPTION,
+            0,
+            0,
+            publish_time,
+            &msg,
+        )
     }
 
     fn log_time(&self, seq: u64) -> u64 {
@@ -176,6 +268,9 @@ impl<W: Write + Seek> McapLog<W> {
         self.w.write_to_known_channel(&header, &self.buf)?;
         *self.counts.per_topic.entry(topic).or_insert(0) += 1;
         self.counts.total += 1;
+        if let Some(tap) = &mut self.tap {
+            tap.message(channel, log_time, &self.buf);
+        }
         Ok(())
     }
 

@@ -1,8 +1,10 @@
 //! The loops that wire the rooms together: plant, controller, the recorder
-//! and the [`launcher`] that runs the three as processes.
+//! and the [`launcher`] that runs the three as processes; [`live`], the
+//! recorder's Foxglove live view.
 
 pub mod core;
 pub mod launcher;
+pub mod live;
 pub mod loops;
 pub mod recorder;
 

@@ -34,6 +34,7 @@ use crate::ipc::telemetry::{
 use crate::ipc::{IpcError, Peer, state_flags};
 use crate::log::events::EventKind;
 use crate::log::ros::{Event, Histogram};
+use crate::log::scene::SceneTrack;
 use crate::log::writer::{LogError, LogInfo, McapLog};
 use crate::model::Model;
 use crate::rt::clock::now_ns;
@@ -69,6 +70,8 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Live(#[from] super::live::LiveError),
 }
 
 /// Counts of one record stream.
@@ -108,6 +111,11 @@ pub struct RecorderStats {
     /// Recorder process CPU time [s] (user + system) over the recording.
     pub cpu_s: f64,
     pub wall_s: f64,
+    /// Joined a running experiment (`record --attach`): the log starts at
+    /// the first tick that arrived, earlier ones are not drops.
+    pub attached: bool,
+    /// The live view's counts (`--live`); its drops are not the log's.
+    pub live: Option<super::live::LiveStats>,
 }
 
 impl RecorderStats {
@@ -121,6 +129,8 @@ struct SeqCheck {
     epoch: Option<u64>,
     next: u64,
     stats: StreamStats,
+    /// The first sender's numbering starts where we joined (attach).
+    joined_mid_run: bool,
 }
 
 impl SeqCheck {
@@ -131,10 +141,14 @@ impl SeqCheck {
             if self.epoch.is_some() {
                 self.stats.restarts += 1;
             }
-            self.epoch = Some(epoch);
             // Every sender numbers from 0: records missing at its start are
-            // drops too.
-            self.next = 0;
+            // drops too (unless we joined the first sender mid-run).
+            self.next = if self.epoch.is_none() && self.joined_mid_run {
+                seq
+            } else {
+                0
+            };
+            self.epoch = Some(epoch);
         }
         if seq < self.next {
             self.stats.out_of_order += 1;
@@ -200,6 +214,8 @@ pub struct Recorder {
     stats: RecorderStats,
     started: Instant,
     cpu0: f64,
+    /// The robot description and `/tf` (`log::scene`).
+    scene: SceneTrack,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -293,6 +309,8 @@ impl Recorder {
                 log.attach(&file_name(&p), media, &bytes, 0)?;
             }
         }
+        let scene = SceneTrack::new(&model, exp.rate_hz, exp.period_ns);
+        scene.write_description(&mut log, t0)?;
         log.flush()?;
         let data = Data::new(&model);
         Ok(Self {
@@ -319,6 +337,7 @@ impl Recorder {
             },
             started: Instant::now(),
             cpu0: crate::rt::clock::process_cpu_s(),
+            scene,
         })
     }
 
@@ -387,6 +406,11 @@ impl Recorder {
             ([f.trans.x, f.trans.y, f.trans.z], [q.i, q.j, q.k, q.w])
         });
         self.log.write_plant(rec, ee)?;
+        if ee.is_some() {
+            let last = rec.state.is_final();
+            let (data, log) = (&self.data, &mut self.log);
+            self.scene.state(data, seq, last, rec.state.t_pub_ns, log)?;
+        }
         if rec.state.is_final() {
             self.stats.complete = true;
             self.event(seq, "plant", EventKind::End, format!("final state {seq}"))?;
@@ -556,6 +580,29 @@ impl Recorder {
         Ok(())
     }
 
+    /// Joining a running experiment: the log starts at the first record
+    /// of each loop that arrives (earlier ones are not drops).
+    pub fn join_mid_run(&mut self) {
+        self.plant_seq.joined_mid_run = true;
+        self.controller_seq.joined_mid_run = true;
+        self.stats.attached = true;
+    }
+
+    /// Serve everything written from now on over `view` as well.
+    pub fn serve_live(&mut self, view: &super::live::LiveView) {
+        self.log.set_tap(view.tap());
+    }
+
+    /// The channels of the log.
+    pub fn channels(&self) -> &[crate::log::writer::ChannelInfo] {
+        self.log.channels()
+    }
+
+    /// The robot description (URDF) written into the log.
+    pub fn robot_description(&self) -> &str {
+        self.scene.urdf()
+    }
+
     /// Close the open chunk if it is old enough; call often.
     pub fn tick(&mut self) -> Result<(), RecordError> {
         Ok(self.log.tick()?)
@@ -658,10 +705,53 @@ pub fn run_recorder(
     out: &Path,
     ready: impl FnOnce(),
 ) -> Result<RecorderStats, RecordError> {
+    run_recorder_with(exp, out, &RecorderOptions::default(), ready)
+}
+
+/// What a `torqueloop record` does besides writing the log.
+#[derive(Clone, Debug, Default)]
+pub struct RecorderOptions {
+    /// Serve the run live over the Foxglove WebSocket protocol here.
+    pub live: Option<std::net::SocketAddr>,
+    /// Join an experiment that is already running (from its next tick).
+    pub attach: bool,
+}
+
+/// [`run_recorder`] with a live view and/or joining a running experiment;
+/// `ready` is called once the subscribers (and the live view) exist.
+pub fn run_recorder_with(
+    exp: &Experiment,
+    out: &Path,
+    opts: &RecorderOptions,
+    ready: impl FnOnce(),
+) -> Result<RecorderStats, RecordError> {
     let sub = TelemetrySubscriber::create(&exp.name, "recorder")?;
     crate::ipc::install_termination_handler()
         .map_err(|e| IpcError::setup("installing the SIGINT/SIGTERM handler", e))?;
     let mut rec = Recorder::create(exp, out)?;
+    if opts.attach {
+        rec.join_mid_run();
+    }
+    let view = match opts.live {
+        Some(addr) => {
+            let description = crate::log::ros::encode(&crate::log::scene::RosString {
+                data: rec.robot_description().to_string(),
+            })
+            .map_err(crate::log::writer::LogError::from)?;
+            let latched = vec![(
+                crate::log::scene::TOPIC_ROBOT_DESCRIPTION.to_string(),
+                description,
+            )];
+            let view = super::live::LiveView::start(addr, rec.channels(), latched)?;
+            eprintln!(
+                "record: live view on ws://{} (Foxglove: Open connection → Foxglove WebSocket)",
+                view.addr()
+            );
+            rec.serve_live(&view);
+            Some(view)
+        }
+        None => None,
+    };
     ready();
     let start = Instant::now();
     let mut last_data = Instant::now();
@@ -742,7 +832,12 @@ pub fn run_recorder(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    rec.finish()
+    // The counts so far go into the log's metadata, the final ones to the
+    // caller.
+    rec.stats.live = view.as_ref().map(super::live::LiveView::stats);
+    let mut stats = rec.finish()?;
+    stats.live = view.map(super::live::LiveView::stop);
+    Ok(stats)
 }
 
 /// Runs `exp` as an in-process lockstep loop (plant and controller chained

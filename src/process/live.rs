@@ -1,0 +1,414 @@
+//! The live view: the recorder's messages served over the Foxglove
+//! WebSocket protocol while the run goes on (`torqueloop run --live`,
+//! `record --live`), with the official `foxglove` SDK.
+//!
+//! ```text
+//! recorder thread ── McapLog::put ──▶ Tap (copy, try_send; full → counted drop)
+//!                                        │ bounded queue (LIVE_QUEUE messages)
+//!                                        ▼
+//!                              viewer thread ── RawChannel::log ──▶ foxglove server
+//!                                                (tokio, per-client lossy backlog)
+//! ```
+//!
+//! * Every channel of the log is served under its own topic with its ROS 2
+//!   schema and the same CDR bytes, generically: whatever the recorder
+//!   writes (channels added to the log later included) is forwarded.
+//! * High-rate channels also get a twin under [`DECIMATED_PREFIX`] with at
+//!   most [`HUMAN_RATE_HZ`] messages per second of plant time, for plots
+//!   and panels people watch; `/tf` is already decimated by the log.
+//! * The robot description is written once at the start of the log; a
+//!   viewer that subscribes later gets it sent to it alone.
+//! * Nothing here can slow the loop or cost a logged record: the loops do
+//!   not know about the viewer (it lives in the recorder process), the
+//!   recorder never waits for it (a full queue drops the message for the
+//!   viewer only and counts it in [`LiveStats::queue_dropped`]), and the
+//!   SDK's per-client queues drop a stalled client's oldest messages.
+//!   Without a connected client nothing is copied.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+
+use foxglove::websocket::{ChannelView, Client, ServerListener};
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, SinkId};
+use serde::Serialize;
+
+use crate::log::ros::{MESSAGE_ENCODING, SCHEMA_ENCODING};
+use crate::log::scene::{TOPIC_ROBOT_DESCRIPTION, TOPIC_TF};
+use crate::log::writer::{ChannelInfo, Tap};
+
+/// Where `--live` listens without an address.
+pub const DEFAULT_LIVE_ADDR: &str = "127.0.0.1:8765";
+/// Messages between the recorder and the viewer thread (≈ 0.4 s of a
+/// 1 kHz run's ~9 messages per tick).
+pub const LIVE_QUEUE: usize = 4096;
+/// Messages the SDK queues per client before it drops the oldest.
+pub const CLIENT_BACKLOG: usize = 4096;
+/// Rate of the decimated channels [Hz of plant time].
+pub const HUMAN_RATE_HZ: f64 = 60.0;
+/// Topic prefix of the decimated twins: `/decimated/joint_states`.
+pub const DECIMATED_PREFIX: &str = "/decimated";
+
+/// Channels that are sparse or decimated already: no twin.
+fn has_twin(topic: &str) -> bool {
+    ![
+        TOPIC_TF,
+        TOPIC_ROBOT_DESCRIPTION,
+        crate::log::ros::TOPIC_EVENTS,
+        crate::log::ros::TOPIC_HISTOGRAMS,
+    ]
+    .contains(&topic)
+}
+
+/// The live view could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("live view address {addr:?}: expected HOST:PORT, e.g. {DEFAULT_LIVE_ADDR}")]
+    Address { addr: String },
+    #[error("live view: starting the Foxglove WebSocket server on {addr}")]
+    Server {
+        addr: String,
+        #[source]
+        source: foxglove::FoxgloveError,
+    },
+    #[error("live view: channel {topic}")]
+    Channel {
+        topic: String,
+        #[source]
+        source: foxglove::FoxgloveError,
+    },
+    #[error("live view: starting its thread")]
+    Thread(#[source] std::io::Error),
+}
+
+/// What the live view did; its drops are the viewer's only, never the
+/// log's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct LiveStats {
+    /// Messages handed to the server (full-rate channels).
+    pub forwarded: u64,
+    /// Messages of the decimated twins handed to the server.
+    pub decimated: u64,
+    /// Messages dropped because the viewer thread was behind (the queue
+    /// from the recorder was full).
+    pub queue_dropped: u64,
+    /// Messages not copied because no client was connected.
+    pub no_client: u64,
+    /// Clients that connected.
+    pub connections: u64,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    forwarded: AtomicU64,
+    decimated: AtomicU64,
+    queue_dropped: AtomicU64,
+    no_client: AtomicU64,
+    connections: AtomicU64,
+    clients: AtomicUsize,
+}
+
+enum Item {
+    Message {
+        channel: u16,
+        log_time: u64,
+        data: Vec<u8>,
+    },
+    /// Send the latched messages to a client that subscribed late.
+    Latched { topic: String, sink: Option<SinkId> },
+    /// Everything before it is served: stop.
+    Stop,
+}
+
+/// The recorder's end: copies every message into the viewer's queue.
+struct LiveTap {
+    tx: SyncSender<Item>,
+    counters: Arc<Counters>,
+}
+
+impl Tap for LiveTap {
+    fn message(&mut self, channel: u16, log_time: u64, cdr: &[u8]) {
+        let c = &self.counters;
+        if c.clients.load(Ordering::Relaxed) == 0 {
+            c.no_client.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let item = Item::Message {
+            channel,
+            log_time,
+            data: cdr.to_vec(),
+        };
+        match self.tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                c.queue_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+struct Listener {
+    tx: SyncSender<Item>,
+    counters: Arc<Counters>,
+}
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if channel.topic() == TOPIC_ROBOT_DESCRIPTION {
+            let _ = self.tx.try_send(Item::Latched {
+                topic: channel.topic().to_string(),
+                sink: client.sink_id(),
+            });
+        }
+    }
+    fn on_client_connect(&self) {
+        self.counters.connections.fetch_add(1, Ordering::Relaxed);
+        self.counters.clients.fetch_add(1, Ordering::Relaxed);
+    }
+    fn on_client_disconnect(&self) {
+        self.counters.clients.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+/// One served channel and its decimated twin.
+struct Served {
+    raw: Arc<RawChannel>,
+    twin: Option<(Arc<RawChannel>, Option<u64>)>,
+}
+
+/// A running live view.
+pub struct LiveView {
+    addr: SocketAddr,
+    tx: Option<SyncSender<Item>>,
+    counters: Arc<Counters>,
+    thread: Option<JoinHandle<()>>,
+    server: Option<foxglove::WebSocketServerHandle>,
+}
+
+impl std::fmt::Debug for LiveView {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveView")
+            .field("addr", &self.addr)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `HOST:PORT` of `--live`.
+pub fn parse_addr(s: &str) -> Result<SocketAddr, LiveError> {
+    s.parse().map_err(|_| LiveError::Address { addr: s.into() })
+}
+
+fn channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    info: &ChannelInfo,
+) -> Result<Arc<RawChannel>, LiveError> {
+    ChannelBuilder::new(topic)
+        .context(ctx)
+        .message_encoding(MESSAGE_ENCODING)
+        .schema(Schema::new(
+            info.schema_name.clone(),
+            SCHEMA_ENCODING,
+            info.schema.clone().into_bytes(),
+        ))
+        .build_raw()
+        .map_err(|source| LiveError::Channel {
+            topic: topic.into(),
+            source,
+        })
+}
+
+impl LiveView {
+    /// Serve `channels` (the log's) on `addr`; `latched` are messages
+    /// already written (topic, CDR bytes) that every subscriber gets, e.g.
+    /// the robot description.
+    pub fn start(
+        addr: SocketAddr,
+        channels: &[ChannelInfo],
+        latched: Vec<(String, Vec<u8>)>,
+    ) -> Result<Self, LiveError> {
+        let ctx = Context::new();
+        let mut served = BTreeMap::new();
+        for info in channels {
+            let raw = channel(&ctx, &info.topic, info)?;
+            let twin = if has_twin(&info.topic) {
+                let topic = format!("{DECIMATED_PREFIX}{}", info.topic);
+                Some((channel(&ctx, &topic, info)?, None))
+            } else {
+                None
+            };
+            served.insert(info.id, Served { raw, twin });
+        }
+        let by_topic: BTreeMap<String, u16> =
+            channels.iter().map(|c| (c.topic.clone(), c.id)).collect();
+        let counters = Arc::new(Counters::default());
+        let (tx, rx) = sync_channel(LIVE_QUEUE);
+        let listener = Arc::new(Listener {
+            tx: tx.clone(),
+            counters: counters.clone(),
+        });
+        let server = foxglove::WebSocketServer::new()
+            .name(concat!("torqueloop ", env!("CARGO_PKG_VERSION")))
+            .bind(addr.ip().to_string(), addr.port())
+            .context(&ctx)
+            .listener(listener)
+            .message_backlog_size(CLIENT_BACKLOG)
+            .start_blocking()
+            .map_err(|source| LiveError::Server {
+                addr: addr.to_string(),
+                source,
+            })?;
+        let bound = SocketAddr::new(addr.ip(), server.port());
+        let c = counters.clone();
+        let thread = std::thread::Builder::new()
+            .name("live-view".into())
+            .spawn(move || serve(rx, served, by_topic, latched, c))
+            .map_err(LiveError::Thread)?;
+        Ok(Self {
+            addr: bound,
+            tx: Some(tx),
+            counters,
+            thread: Some(thread),
+            server: Some(server),
+        })
+    }
+
+    /// The address it listens on (the real port when 0 was asked for).
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The hook for [`crate::log::writer::McapLog::set_tap`].
+    pub fn tap(&self) -> Box<dyn Tap> {
+        let tx = self.tx.clone().expect("running");
+        Box::new(LiveTap {
+            tx,
+            counters: self.counters.clone(),
+        })
+    }
+
+    /// Clients connected now.
+    pub fn clients(&self) -> usize {
+        self.counters.clients.load(Ordering::Relaxed)
+    }
+
+    pub fn stats(&self) -> LiveStats {
+        let c = &self.counters;
+        LiveStats {
+            forwarded: c.forwarded.load(Ordering::Relaxed),
+            decimated: c.decimated.load(Ordering::Relaxed),
+            queue_dropped: c.queue_dropped.load(Ordering::Relaxed),
+            no_client: c.no_client.load(Ordering::Relaxed),
+            connections: c.connections.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Serve what is queued, stop the server; the final counts.
+    pub fn stop(mut self) -> LiveStats {
+        self.shutdown();
+        self.stats()
+    }
+
+    fn shutdown(&mut self) {
+        if let Some(tx) = self.tx.take() {
+            // Behind what is queued (waits for room: not a real-time path).
+            let _ = tx.send(Item::Stop);
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        if let Some(s) = self.server.take() {
+            let _ = s.stop();
+        }
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn serve(
+    rx: Receiver<Item>,
+    mut served: BTreeMap<u16, Served>,
+    by_topic: BTreeMap<String, u16>,
+    latched: Vec<(String, Vec<u8>)>,
+    counters: Arc<Counters>,
+) {
+    let min_gap = (1e9 / HUMAN_RATE_HZ) as u64;
+    // Foxglove wants Unix-epoch times: plant time from the first message
+    // on, shifted to the wall clock of the moment it was served.
+    let mut offset: Option<u64> = None;
+    let wall = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    };
+    let mut last_latched: BTreeMap<String, Vec<u8>> = latched.into_iter().collect();
+    while let Ok(item) = rx.recv() {
+        match item {
+            Item::Message {
+                channel,
+                log_time,
+                data,
+            } => {
+                let Some(s) = served.get_mut(&channel) else {
+                    continue;
+                };
+                let off = *offset.get_or_insert_with(|| wall().saturating_sub(log_time));
+                let meta = PartialMetadata {
+                    log_time: Some(off + log_time),
+                };
+                s.raw.log_with_meta(&data, meta);
+                counters.forwarded.fetch_add(1, Ordering::Relaxed);
+                if let Some((twin, last)) = &mut s.twin
+                    && last.is_none_or(|t| log_time >= t + min_gap || log_time < t)
+                {
+                    twin.log_with_meta(&data, meta);
+                    *last = Some(log_time);
+                    counters.decimated.fetch_add(1, Ordering::Relaxed);
+                }
+                let topic = s.raw.topic();
+                if last_latched.contains_key(topic) {
+                    last_latched.insert(topic.to_string(), data);
+                }
+            }
+            Item::Stop => break,
+            Item::Latched { topic, sink } => {
+                if let (Some(data), Some(id)) = (last_latched.get(&topic), by_topic.get(&topic))
+                    && let Some(s) = served.get(id)
+                {
+                    s.raw.log_to_sink(data, sink);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_are_host_and_port() {
+        assert_eq!(
+            parse_addr(DEFAULT_LIVE_ADDR).unwrap().to_string(),
+            "127.0.0.1:8765"
+        );
+        let e = parse_addr("localhost").unwrap_err().to_string();
+        assert!(e.contains("HOST:PORT"), "{e}");
+    }
+
+    #[test]
+    fn sparse_and_decimated_channels_have_no_twin() {
+        assert!(has_twin("/joint_states"));
+        assert!(has_twin("/timing/plant"));
+        assert!(!has_twin(TOPIC_TF));
+        assert!(!has_twin(TOPIC_ROBOT_DESCRIPTION));
+        assert!(!has_twin("/events"));
+    }
+}

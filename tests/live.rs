@@ -1,0 +1,305 @@
+//! The live view (`run --live`) with a real WebSocket client: the Python
+//! Foxglove client `tools/live_client.py` (`websockets` and the CDR decoder
+//! of `mcap-ros2-support`, in the venv it makes) connects during realtime
+//! runs. What it receives must be what the log holds, and a viewer that
+//! stalls or disconnects must cost the log nothing.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use torqueloop::log::ros::{self, JointState};
+use torqueloop::log::scene::{RosString, TOPIC_ROBOT_DESCRIPTION, TOPIC_TF, TfMessage};
+
+const RATE_HZ: f64 = 1000.0;
+const DURATION_S: f64 = 3.0;
+
+/// A port nobody listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn start_run(exp: &Path, out: &Path, json_dir: &Path, live: Option<u16>) -> Child {
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        exp.display().to_string(),
+        "--clock".into(),
+        "realtime".into(),
+        "--duration".into(),
+        DURATION_S.to_string(),
+        "--rate".into(),
+        RATE_HZ.to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--json-dir".into(),
+        json_dir.display().to_string(),
+    ];
+    if let Some(p) = live {
+        args.extend(["--live".into(), format!("127.0.0.1:{p}")]);
+    }
+    Command::new(env!("CARGO_BIN_EXE_torqueloop"))
+        .args(&args)
+        .current_dir(std::env::temp_dir())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("torqueloop runs")
+}
+
+fn start_client(port: u16, topics: &[&str], out: &Path, extra: &[&str]) -> Child {
+    let script = common::repo_path("tools/live_client.py");
+    let mut c = Command::new("python3");
+    c.arg(&script).arg(format!("ws://127.0.0.1:{port}"));
+    for t in topics {
+        c.args(["--topic", t]);
+    }
+    c.arg("--out").arg(out).args(extra);
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3 runs tools/live_client.py (the CI machine has Python 3)")
+}
+
+struct Finished {
+    stdout: String,
+    recorder: serde_json::Value,
+    plant: serde_json::Value,
+}
+
+fn finish(run: Child, json_dir: &Path) -> Finished {
+    let out = run.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "run failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    let read = |name: &str| -> serde_json::Value {
+        let p = json_dir.join(name);
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+    };
+    Finished {
+        stdout,
+        recorder: read("recorder.json"),
+        plant: read("plant.json"),
+    }
+}
+
+fn client_rows(client: Child, out: &Path) -> (Vec<serde_json::Value>, serde_json::Value) {
+    let o = client.wait_with_output().unwrap();
+    assert!(
+        o.status.success(),
+        "live_client failed\nstdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(out).unwrap();
+    let mut rows: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let summary = rows.pop().expect("a summary line")["summary"].clone();
+    (rows, summary)
+}
+
+/// The log is complete: every state of the run once, nothing dropped.
+fn assert_log_complete(f: &Finished, log: &Path) -> u64 {
+    let r = &f.recorder;
+    assert_eq!(r["complete"], true, "{r}");
+    assert_eq!(r["plant"]["dropped"], 0, "{r}");
+    assert_eq!(r["controller"]["dropped"], 0, "{r}");
+    let bytes = std::fs::read(log).unwrap();
+    let mut seqs = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == ros::TOPIC_JOINT_STATES {
+            seqs.push(m.sequence as u64);
+        }
+    }
+    let ticks = (RATE_HZ * DURATION_S) as u64;
+    assert_eq!(seqs, (0..=ticks).collect::<Vec<_>>(), "every state once");
+    f.plant["summary"]["missed_commands"].as_u64().unwrap()
+}
+
+#[test]
+fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
+    let _serial = common::serial();
+    let dir = common::scratch_dir("live-view");
+    let (exp, _) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "live",
+        common::NO_WATCHDOG,
+    );
+    let log = dir.join("live.mcap");
+    let port = free_port();
+    let run = start_run(&exp, &log, &dir.join("json"), Some(port));
+    let rx = dir.join("rx.jsonl");
+    let topics = [
+        ros::TOPIC_JOINT_STATES,
+        TOPIC_TF,
+        TOPIC_ROBOT_DESCRIPTION,
+        "/decimated/joint_states",
+    ];
+    let client = start_client(port, &topics, &rx, &[]);
+    let f = finish(run, &dir.join("json"));
+    let (rows, summary) = client_rows(client, &rx);
+    assert_log_complete(&f, &log);
+    assert!(
+        f.stdout.contains("record: live view: 1 connections"),
+        "{}",
+        f.stdout
+    );
+    let live = &f.recorder["live"];
+    assert_eq!(live["queue_dropped"], 0, "{live}");
+    // The advertisements name the log's channels and their twins.
+    let advertised: Vec<&str> = summary["advertised"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    for t in topics {
+        assert!(
+            advertised.contains(&t),
+            "{t} not advertised: {advertised:?}"
+        );
+    }
+    // The log's messages by topic and header stamp.
+    let bytes = std::fs::read(&log).unwrap();
+    let mut positions = BTreeMap::<u64, Vec<f64>>::new();
+    let mut tfs = BTreeMap::<u64, TfMessage>::new();
+    let mut urdf = None;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            ros::TOPIC_JOINT_STATES => {
+                let js: JointState = ros::decode(&m.data).unwrap();
+                positions.insert(js.header.stamp.to_ns(), js.position);
+            }
+            TOPIC_TF => {
+                let tf: TfMessage = ros::decode(&m.data).unwrap();
+                tfs.insert(tf.transforms[0].header.stamp.to_ns(), tf);
+            }
+            TOPIC_ROBOT_DESCRIPTION => {
+                urdf = Some(ros::decode::<RosString>(&m.data).unwrap().data);
+            }
+            _ => {}
+        }
+    }
+    assert!(urdf.is_some_and(|u| u.contains("<robot")));
+    let mut n = BTreeMap::<String, u64>::new();
+    let mut decimated_stamps = Vec::new();
+    for r in &rows {
+        let topic = r["topic"].as_str().unwrap();
+        *n.entry(topic.into()).or_default() += 1;
+        match topic {
+            ros::TOPIC_JOINT_STATES | "/decimated/joint_states" => {
+                let stamp = r["stamp_ns"].as_u64().unwrap();
+                let got: Vec<f64> = r["position"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.as_f64().unwrap())
+                    .collect();
+                assert_eq!(positions.get(&stamp), Some(&got), "{topic} at {stamp} ns");
+                if topic != ros::TOPIC_JOINT_STATES {
+                    decimated_stamps.push(stamp);
+                }
+            }
+            TOPIC_TF => {
+                let stamp = r["stamp_ns"].as_u64().unwrap();
+                let want = tfs.get(&stamp).unwrap_or_else(|| panic!("/tf at {stamp}"));
+                let got = r["transforms"].as_array().unwrap();
+                assert_eq!(got.len(), want.transforms.len());
+                for (g, w) in got.iter().zip(&want.transforms) {
+                    assert_eq!(g[0], w.header.frame_id.as_str());
+                    assert_eq!(g[1], w.child_frame_id.as_str());
+                    assert_eq!(g[2].as_f64(), Some(w.transform.translation.x));
+                    assert_eq!(g[8].as_f64(), Some(w.transform.rotation.w));
+                }
+            }
+            TOPIC_ROBOT_DESCRIPTION => assert_eq!(r["is_urdf"], true),
+            _ => {}
+        }
+    }
+    // At least the last second of the run at full rate, /tf at ≤ 60 Hz.
+    let count = |t: &str| n.get(t).copied().unwrap_or(0);
+    assert!(count(ros::TOPIC_JOINT_STATES) >= 1000, "{n:?}");
+    assert!(count(TOPIC_TF) >= 50, "{n:?}");
+    assert!((count(TOPIC_TF) as f64) <= 60.0 * DURATION_S + 2.0, "{n:?}");
+    assert_eq!(count(TOPIC_ROBOT_DESCRIPTION), 1, "{n:?}");
+    // The decimated twin: ≥ 1/60 s of plant time between messages.
+    assert!(decimated_stamps.len() >= 50, "{n:?}");
+    for w in decimated_stamps.windows(2) {
+        assert!(w[1] - w[0] >= 16_000_000, "{w:?}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// Runs the experiment with `client` (extra arguments of live_client.py),
+/// or with no viewer at all; returns (missed commands, live stats).
+fn run_with(
+    dir: &Path,
+    exp: &Path,
+    tag: &str,
+    client: Option<&[&str]>,
+) -> (u64, serde_json::Value) {
+    let log = dir.join(format!("{tag}.mcap"));
+    let json = dir.join(tag);
+    let port = free_port();
+    let run = start_run(exp, &log, &json, client.map(|_| port));
+    let rx: PathBuf = dir.join(format!("{tag}.jsonl"));
+    let c = client.map(|extra| {
+        start_client(
+            port,
+            &[ros::TOPIC_JOINT_STATES, TOPIC_TF, ros::TOPIC_PLANT_TIMING],
+            &rx,
+            extra,
+        )
+    });
+    let f = finish(run, &json);
+    if let Some(c) = c {
+        let (rows, _) = client_rows(c, &rx);
+        assert!(!rows.is_empty(), "{tag}: the viewer received nothing");
+    }
+    let missed = assert_log_complete(&f, &log);
+    (missed, f.recorder["live"].clone())
+}
+
+#[test]
+fn a_stalled_or_disconnecting_viewer_costs_the_log_nothing() {
+    let _serial = common::serial();
+    let dir = common::scratch_dir("live-stall");
+    let (exp, _) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "stall",
+        common::NO_WATCHDOG,
+    );
+    let (base, _) = run_with(&dir, &exp, "none", None);
+    // Stops reading after 200 messages for longer than the rest of the run.
+    let (stalled, live_s) = run_with(
+        &dir,
+        &exp,
+        "stalled",
+        Some(&["--stall-after", "200", "--stall-s", "10"]),
+    );
+    let (gone, live_d) = run_with(&dir, &exp, "gone", Some(&["--disconnect-after", "300"]));
+    // The numbers for the report (missed commands depend on the machine's
+    // load; the log's completeness does not).
+    eprintln!(
+        "missed commands: no viewer {base}, stalled viewer {stalled}, disconnected viewer {gone}; \
+         live view stalled {live_s}, disconnected {live_d}"
+    );
+    for l in [&live_s, &live_d] {
+        assert_eq!(l["connections"], 1, "{l}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
