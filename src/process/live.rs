@@ -186,6 +186,9 @@ pub struct LiveView {
     counters: Arc<Counters>,
     thread: Option<JoinHandle<()>>,
     server: Option<foxglove::WebSocketServerHandle>,
+    /// The SDK's sinks and channels refer to their context weakly: it must
+    /// live as long as the server.
+    _ctx: Arc<Context>,
 }
 
 impl std::fmt::Debug for LiveView {
@@ -273,6 +276,7 @@ impl LiveView {
             counters,
             thread: Some(thread),
             server: Some(server),
+            _ctx: ctx,
         })
     }
 
