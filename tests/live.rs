@@ -202,11 +202,12 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
         match topic {
             ros::TOPIC_JOINT_STATES | "/decimated/joint_states" => {
                 let stamp = r["stamp_ns"].as_u64().unwrap();
-                let got: Vec<f64> = r["position"]
+                // Bit for bit (the JSON decimal text may round).
+                let got: Vec<f64> = r["position_bits"]
                     .as_array()
                     .unwrap()
                     .iter()
-                    .map(|v| v.as_f64().unwrap())
+                    .map(|v| f64::from_bits(v.as_u64().unwrap()))
                     .collect();
                 assert_eq!(positions.get(&stamp), Some(&got), "{topic} at {stamp} ns");
                 if topic != ros::TOPIC_JOINT_STATES {
@@ -221,8 +222,10 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
                 for (g, w) in got.iter().zip(&want.transforms) {
                     assert_eq!(g[0], w.header.frame_id.as_str());
                     assert_eq!(g[1], w.child_frame_id.as_str());
-                    assert_eq!(g[2].as_f64(), Some(w.transform.translation.x));
-                    assert_eq!(g[8].as_f64(), Some(w.transform.rotation.w));
+                    // Decimal JSON: equal to the last bits or two.
+                    let close = |a: Option<f64>, b: f64| a.is_some_and(|a| (a - b).abs() <= 1e-15);
+                    assert!(close(g[2].as_f64(), w.transform.translation.x), "{g}");
+                    assert!(close(g[8].as_f64(), w.transform.rotation.w), "{g}");
                 }
             }
             TOPIC_ROBOT_DESCRIPTION => assert_eq!(r["is_urdf"], true),

@@ -11,7 +11,7 @@ JSON line per received message:
         --out received.jsonl
 
 JSON lines: {"topic", "log_time", "stamp_ns", ...} with `position` for
-sensor_msgs/msg/JointState and `transforms` [[parent, child, x, y, z, qx,
+sensor_msgs/msg/JointState (and `position_bits`, their IEEE 754 bits) and `transforms` [[parent, child, x, y, z, qx,
 qy, qz, qw], ...] for tf2_msgs/msg/TFMessage; the last line is
 {"summary": {...}} with the advertised topics and the counts.
 
@@ -66,6 +66,8 @@ def row(topic, schema, log_time, msg):
     if schema == "sensor_msgs/msg/JointState":
         out["stamp_ns"] = stamp_ns(msg)
         out["position"] = list(msg.position)
+        # The IEEE 754 bits, for exact comparisons (a JSON reader may round).
+        out["position_bits"] = [struct.unpack("<Q", struct.pack("<d", x))[0] for x in msg.position]
     elif schema == "tf2_msgs/msg/TFMessage":
         ts = msg.transforms
         out["stamp_ns"] = stamp_ns(ts[0]) if ts else None
