@@ -85,7 +85,9 @@ def one_run(binary, tmp, rate, duration, live, tag):
         sys.exit(f"run failed ({run.returncode}):\n{out}\n{err}")
     received = None
     if client:
-        client.wait()
+        _, cerr = client.communicate()
+        if client.returncode != 0 or not os.path.exists(rx):
+            sys.exit(f"live_client failed ({client.returncode}):\n{cerr}")
         last = open(rx).read().strip().splitlines()[-1]
         received = json.loads(last)["summary"]["received"]
     plant = json.load(open(os.path.join(jd, "plant.json")))

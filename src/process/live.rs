@@ -199,6 +199,20 @@ impl std::fmt::Debug for LiveView {
     }
 }
 
+/// Nice value of the live view's threads (the viewer thread and the SDK's
+/// runtime): below the recorder's thread, which must keep up with the log.
+pub const LIVE_NICE: i32 = 10;
+
+/// Give the calling thread (and the threads it creates) [`LIVE_NICE`].
+fn lower_priority() {
+    // SAFETY: setpriority on the calling thread's id changes only its
+    // nice value (Linux: per thread); failure leaves it as it was.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, LIVE_NICE);
+    }
+}
+
 /// `HOST:PORT` of `--live`.
 pub fn parse_addr(s: &str) -> Result<SocketAddr, LiveError> {
     s.parse().map_err(|_| LiveError::Address { addr: s.into() })
@@ -253,22 +267,35 @@ impl LiveView {
             tx: tx.clone(),
             counters: counters.clone(),
         });
-        let server = foxglove::WebSocketServer::new()
-            .name(concat!("torqueloop ", env!("CARGO_PKG_VERSION")))
-            .bind(addr.ip().to_string(), addr.port())
-            .context(&ctx)
-            .listener(listener)
-            .message_backlog_size(CLIENT_BACKLOG)
-            .start_blocking()
-            .map_err(|source| LiveError::Server {
-                addr: addr.to_string(),
-                source,
-            })?;
+        // The SDK's runtime threads are created by the thread that starts
+        // the server and inherit its nice value: started from a thread at
+        // LIVE_NICE, they yield the CPU to the recorder's own thread.
+        let server = std::thread::scope(|s| {
+            s.spawn(|| {
+                lower_priority();
+                foxglove::WebSocketServer::new()
+                    .name(concat!("torqueloop ", env!("CARGO_PKG_VERSION")))
+                    .bind(addr.ip().to_string(), addr.port())
+                    .context(&ctx)
+                    .listener(listener)
+                    .message_backlog_size(CLIENT_BACKLOG)
+                    .start_blocking()
+            })
+            .join()
+        })
+        .map_err(|_| LiveError::Thread(std::io::Error::other("the server's start panicked")))?
+        .map_err(|source| LiveError::Server {
+            addr: addr.to_string(),
+            source,
+        })?;
         let bound = SocketAddr::new(addr.ip(), server.port());
         let c = counters.clone();
         let thread = std::thread::Builder::new()
             .name("live-view".into())
-            .spawn(move || serve(rx, served, by_topic, latched, c))
+            .spawn(move || {
+                lower_priority();
+                serve(rx, served, by_topic, latched, c)
+            })
             .map_err(LiveError::Thread)?;
         Ok(Self {
             addr: bound,
