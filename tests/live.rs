@@ -306,3 +306,56 @@ fn a_stalled_or_disconnecting_viewer_costs_the_log_nothing() {
     }
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn record_attach_joins_a_running_experiment_from_its_next_tick() {
+    let _serial = common::serial();
+    let dir = common::scratch_dir("live-attach");
+    let (exp, _) = common::experiment_copy(
+        &dir,
+        "panda_opspace_circle.toml",
+        "attach",
+        common::NO_WATCHDOG,
+    );
+    let run = start_run(&exp, &dir.join("main.mcap"), &dir.join("json"), None);
+    let attached = dir.join("attached.mcap");
+    // Join once the run is ticking (its log exists and grows).
+    assert!(common::wait_until(
+        std::time::Duration::from_secs(30),
+        || { std::fs::metadata(dir.join("main.mcap")).is_ok_and(|m| m.len() > 200_000) }
+    ));
+    let rec = Command::new(env!("CARGO_BIN_EXE_torqueloop"))
+        .args(["record", "--attach"])
+        .arg(&exp)
+        .arg("--out")
+        .arg(&attached)
+        .arg("--summary-json")
+        .arg(dir.join("attached.json"))
+        .output()
+        .unwrap();
+    let f = finish(run, &dir.join("json"));
+    assert_log_complete(&f, &dir.join("main.mcap"));
+    assert!(
+        rec.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rec.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("attached.json")).unwrap()).unwrap();
+    assert_eq!(s["attached"], true, "{s}");
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["plant"]["dropped"], 0, "{s}");
+    // From some tick after the start to the final state, none missing.
+    let bytes = std::fs::read(&attached).unwrap();
+    let seqs: Vec<u64> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == ros::TOPIC_JOINT_STATES)
+        .map(|m| m.sequence as u64)
+        .collect();
+    let ticks = (RATE_HZ * DURATION_S) as u64;
+    let first = seqs[0];
+    assert!(first > 0, "joined mid-run");
+    assert_eq!(seqs, (first..=ticks).collect::<Vec<_>>());
+    std::fs::remove_dir_all(dir).ok();
+}
