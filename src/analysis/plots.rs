@@ -940,7 +940,9 @@ impl Figure for Percentiles<'_> {
             _ => self.caption.to_string(),
         };
         let root = framed(root, &self.title(), &caption)?;
-        let curves: Vec<(String, Vec<(f64, f64)>, [f64; 3], f64)> = rows
+        // (label, points, the marked percentiles' values, sample count)
+        type Curve = (String, Vec<(f64, f64)>, [f64; 3], f64);
+        let curves: Vec<Curve> = rows
             .iter()
             .map(|r| {
                 let count = r.stats.count.max(2) as f64;

@@ -285,7 +285,7 @@ impl SceneTrack {
         publish_ns: u64,
         log: &mut super::writer::McapLog<W>,
     ) -> Result<(), super::writer::LogError> {
-        if seq % self.stride != 0 && !last {
+        if !seq.is_multiple_of(self.stride) && !last {
             return Ok(());
         }
         let stamp = Time::from_ns(seq.saturating_mul(self.period_ns));
