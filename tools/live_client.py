@@ -175,6 +175,11 @@ async def run(args):
 
 
 def main():
+    if sys.argv[1:] == ["--setup"]:
+        # Only create (or complete) the venv: tools/test.sh does this before
+        # the tests, so no test waits for pip while its run goes by.
+        ensure_venv()
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("url")
     ap.add_argument("--topic", action="append", required=True)

@@ -9,6 +9,11 @@ cd "$(dirname "$0")/.."
 # The Python client for tests/external_client.rs (a failure here fails CI).
 TORQUELOOP_CLIENT_PYTHON="$(tools/client_venv.sh)"
 export TORQUELOOP_CLIENT_PYTHON
+# The live-view tests' Foxglove client (tests/live.rs): its venv first.
+python3 tools/live_client.py --setup
+# tests/external_client.rs runs the example client as a program: `cargo
+# test` builds examples only as test harnesses.
+cargo build --locked --examples
 cargo test --locked --all-targets
 if command -v python3 >/dev/null; then
     log="$(mktemp -d)/python-check.mcap"

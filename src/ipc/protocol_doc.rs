@@ -358,9 +358,10 @@ Size 368 bytes, alignment 8.
         "{e:#?}"
     );
     assert!(
-        has(
-            "P.md:15: StateSlot has no row for `msg`: add after line 15 `| msg | StateMsg | 16 | 352 | <unit> | <meaning> |`"
-        ),
+        has(&format!(
+            "P.md:15: StateSlot has no row for `msg`: add after line 15 `| msg | StateMsg | 16 | {} | <unit> | <meaning> |`",
+            size_of::<StateMsg>()
+        )),
         "{e:#?}"
     );
     assert!(has("P.md: no table for StateMsg"), "{e:#?}");

@@ -89,7 +89,7 @@ pub const NO_COMMAND: u64 = u64::MAX;
 ///
 /// `state.seq = k` is the state published at the end of the tick (state 0,
 /// published before the first tick, has all timing fields 0). Plain old
-/// data without padding (608 bytes).
+/// data without padding (616 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("torqueloop::PlantRecord")]
@@ -1137,8 +1137,8 @@ mod tests {
         assert_eq!(size_of::<ContactRecord>(), 168);
         assert_eq!(offset_of!(ContactRecord, force), 8);
         assert_eq!(size_of::<PlantRecord>(), size_of::<StateMsg>() + 48 + 168);
-        assert_eq!(size_of::<PlantRecord>(), 608);
-        assert_eq!(offset_of!(PlantRecord, contact), 440);
+        assert_eq!(size_of::<PlantRecord>(), 616);
+        assert_eq!(offset_of!(PlantRecord, contact), 448);
         let s = |active, f: f64| crate::sim::ContactState {
             active,
             penetration: if active { 1e-3 } else { -0.1 },
