@@ -862,6 +862,21 @@ impl<'a> Cdr<'a> {
         Ok(s.strip_suffix(&[0]).unwrap_or(s))
     }
 
+    /// A `string[]`: read past, or into `out` (cleared first) when given.
+    fn str_seq(&mut self, mut out: Option<&mut Vec<String>>) -> Result<(), CdrViewError> {
+        let n = self.u32()? as usize;
+        if let Some(o) = out.as_deref_mut() {
+            o.clear();
+        }
+        for _ in 0..n {
+            let s = self.str()?;
+            if let Some(o) = out.as_deref_mut() {
+                o.push(String::from_utf8_lossy(s).into_owned());
+            }
+        }
+        Ok(())
+    }
+
     /// A `float64[]` into `out` (cleared first; keeps its allocation).
     fn f64_seq(&mut self, out: &mut Vec<f64>) -> Result<(), CdrViewError> {
         let n = self.u32()? as usize;
@@ -930,16 +945,7 @@ pub fn decode_joint_state(
     let mut c = Cdr::new(data)?;
     out.stamp_ns = c.stamp_ns()?;
     c.str()?; // frame_id
-    let n = c.u32()? as usize;
-    if names {
-        out.name.clear();
-    }
-    for _ in 0..n {
-        let s = c.str()?;
-        if names {
-            out.name.push(String::from_utf8_lossy(s).into_owned());
-        }
-    }
+    c.str_seq(names.then_some(&mut out.name))?;
     c.f64_seq(&mut out.position)?;
     c.f64_seq(&mut out.velocity)?;
     c.f64_seq(&mut out.effort)?;
@@ -1171,16 +1177,7 @@ pub fn decode_parameter_estimate(
     out.stamp_ns = c.stamp_ns()?;
     c.str()?; // frame_id
     out.answers_seq = c.u64()?;
-    let n = c.u32()? as usize;
-    if names {
-        out.name.clear();
-    }
-    for _ in 0..n {
-        let s = c.str()?;
-        if names {
-            out.name.push(String::from_utf8_lossy(s).into_owned());
-        }
-    }
+    c.str_seq(names.then_some(&mut out.name))?;
     c.f64_seq(&mut out.estimate)?;
     c.f64_seq(&mut out.sliding)?;
     out.lyapunov = c.f64()?;
