@@ -642,7 +642,7 @@ fn a_lockstep_plant_exits_4_naming_the_death_of_its_controller() {
 fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
     let _g = serial();
     let dir = tempdir("pkill");
-    let (cfg, _) = common::experiment_copy(&dir, "puma560_pd_gravity.toml", "pkill", "");
+    let (cfg, name) = common::experiment_copy(&dir, "puma560_pd_gravity.toml", "pkill", "");
     let log = dir.join("pkill.mcap");
     let run = spawn(
         &[
@@ -658,7 +658,10 @@ fn a_killed_plant_makes_the_controller_exit_4_and_the_recorder_finalize() {
         &dir,
     );
     let plant = child_pid(&run, "plant");
-    std::thread::sleep(Duration::from_millis(900));
+    // Killed mid-run: once the loop has run 300 ticks, not at a fixed time
+    // after the spawn, which a slow start-up (a cold binary) can outlast.
+    let probe = StateProbe::attach(&name);
+    probe.wait_for("300 ticks", |s| s.seq >= 300);
     signal(plant, libc::SIGKILL);
     let t0 = Instant::now();
     let run = run.wait_with_output().unwrap();
