@@ -146,6 +146,7 @@ fn generate(path: &Path, minutes: f64) {
                 missed: 0,
                 events: 0,
                 contact: plant.contact_record(),
+                tau_ext: plant.tau_ext_record(),
             },
             Some(pose),
         )

@@ -162,6 +162,16 @@ pub fn table(runs: &[RunAnalysis]) -> Section {
             ),
             ("force RMS error [N]", |c| c.force_rms_error_n, false),
             ("force max error [N]", |c| c.force_max_error_n, false),
+            (
+                "observer τ_ext RMS error [N·m]",
+                |c| c.tau_ext_estimate_rms_error_nm,
+                false,
+            ),
+            (
+                "observer τ_ext max error [N·m]",
+                |c| c.tau_ext_estimate_max_error_nm,
+                false,
+            ),
         ] {
             row(
                 label.into(),

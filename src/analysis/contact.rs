@@ -22,20 +22,30 @@
 //!   tool is to exert on the environment, world axes): along the
 //!   reference force's direction `u = f_ref / |f_ref|` (the controlled
 //!   direction; ticks with `f_ref = 0` are skipped), the error
-//!   `e = |f_ref| − uᵀ f` with `f = −Σ_planes F_i` the force the robot
-//!   exerts on the planes, paired by tick like the tracking errors, after
+//!   `e = |f_ref| − uᵀ f` with `f = −Σ_{tool planes} F_i` the force the
+//!   tool exerts on the planes it touches, paired by tick like the tracking errors, after
 //!   `--skip-transient`: `force_rms_error_n`, `force_max_error_n` (of
 //!   `|e|`), `force_steady_error_n` (mean `e` over the last
-//!   [`STEADY_WINDOW_S`] of the paired samples).
+//!   [`STEADY_WINDOW_S`] of the paired samples). The tool planes are
+//!   those the run metadata names in `tool_planes` (planes touched by the
+//!   end-effector's body or a body beyond it: what a force law regulates);
+//!   a plane touched elsewhere (the elbow on a second surface) pushes the
+//!   robot but is not the controlled force. Logs without the key use every
+//!   plane (and say so in the notes).
+//! * The momentum observer's error, when the log has `/plant/tau_ext` and
+//!   `/controller/tau_ext_estimate` ([`super::observer`]):
+//!   `tau_ext_estimate_rms_error_nm`, `tau_ext_estimate_max_error_nm`.
 
 use std::collections::{BTreeMap, VecDeque};
 
 use serde::Serialize;
 
+use super::observer::{ObserverError, Side};
 use super::series::Series;
-use crate::log::reader::{self, ChannelInfo, MessageRef};
+use crate::log::reader::{self, ChannelInfo, JointStateBuf, MessageRef};
 use crate::log::ros::{
-    CONTACT_SLOTS, Contact, MESSAGE_ENCODING, TOPIC_CONTACT, TOPIC_REFERENCE_WRENCH, WrenchStamped,
+    CONTACT_SLOTS, Contact, JointState, MESSAGE_ENCODING, TOPIC_CONTACT, TOPIC_PLANT_TAU_EXT,
+    TOPIC_REFERENCE_WRENCH, TOPIC_TAU_EXT_ESTIMATE, WrenchStamped,
 };
 
 /// The steady-state force error is the mean over this last stretch [s].
@@ -65,6 +75,11 @@ pub struct ContactFigures {
     pub force_rms_error_n: Option<f64>,
     pub force_max_error_n: Option<f64>,
     pub force_steady_error_n: Option<f64>,
+    /// Ticks with both the observer's estimate and the plant's true
+    /// `τ_ext`, after the transient ([`super::observer`]).
+    pub tau_ext_estimate_samples: u64,
+    pub tau_ext_estimate_rms_error_nm: Option<f64>,
+    pub tau_ext_estimate_max_error_nm: Option<f64>,
 }
 
 /// Decimated contact signals for the plots.
@@ -84,6 +99,10 @@ pub struct ContactPlots {
 enum Channel {
     Contact,
     Reference,
+    /// `/plant/tau_ext`.
+    TauExt,
+    /// `/controller/tau_ext_estimate`.
+    TauExtEstimate,
 }
 
 /// Collects the contact figures while the run's log streams by.
@@ -118,6 +137,11 @@ pub(crate) struct ContactCollector {
     err_n: u64,
     steady: VecDeque<(f64, f64)>,
     plots: ContactPlots,
+    /// Bit i: plane i is touched by the tool (metadata `tool_planes`);
+    /// `None`: not in the log, every plane counts.
+    tool_planes: Option<u32>,
+    observer: ObserverError,
+    js: JointStateBuf,
 }
 
 impl ContactCollector {
@@ -149,6 +173,20 @@ impl ContactCollector {
             err_n: 0,
             steady: VecDeque::new(),
             plots: ContactPlots::default(),
+            tool_planes: None,
+            observer: ObserverError::new(skip_transient_s),
+            js: JointStateBuf::default(),
+        }
+    }
+
+    /// Run metadata: `tool_planes` of `torqueloop.run` (comma-separated
+    /// plane indices; empty: none).
+    pub(crate) fn metadata(&mut self, name: &str, e: &BTreeMap<String, String>) {
+        if name != "torqueloop.run" {
+            return;
+        }
+        if let Some(v) = e.get("tool_planes") {
+            self.tool_planes = Some(tool_plane_mask(v));
         }
     }
 
@@ -157,6 +195,8 @@ impl ContactCollector {
         let (which, ty) = match c.topic.as_str() {
             TOPIC_CONTACT => (Channel::Contact, Contact::NAME),
             TOPIC_REFERENCE_WRENCH => (Channel::Reference, WrenchStamped::NAME),
+            TOPIC_PLANT_TAU_EXT => (Channel::TauExt, JointState::NAME),
+            TOPIC_TAU_EXT_ESTIMATE => (Channel::TauExtEstimate, JointState::NAME),
             _ => return false,
         };
         let ok = c.schema_name == ty && c.message_encoding == MESSAGE_ENCODING;
@@ -198,6 +238,18 @@ impl ContactCollector {
                 Ok(w) => self.reference(tick, t, [w.wrench[0], w.wrench[1], w.wrench[2]]),
                 Err(_) => self.decode_errors += 1,
             },
+            Some(c @ (Channel::TauExt | Channel::TauExtEstimate)) => {
+                match reader::decode_joint_state(m.data, &mut self.js, false) {
+                    Ok(()) => {
+                        let side = match c {
+                            Channel::TauExt => Side::Truth,
+                            _ => Side::Estimate,
+                        };
+                        self.observer.sample(side, tick, t, &self.js.effort);
+                    }
+                    Err(_) => self.decode_errors += 1,
+                }
+            }
             None => {}
         }
     }
@@ -209,7 +261,11 @@ impl ContactCollector {
         let active = c.active & ((1u32 << n) - 1) != 0;
         let f_n: f64 = c.normal_force[..n].iter().sum();
         let mut f = [0.0; 3];
-        for v in &c.force[..n] {
+        let tool = self.tool_planes.unwrap_or(u32::MAX);
+        for (i, v) in c.force[..n].iter().enumerate() {
+            if tool & (1 << i) == 0 {
+                continue;
+            }
             f[0] -= v.x;
             f[1] -= v.y;
             f[2] -= v.z;
@@ -339,6 +395,19 @@ impl ContactCollector {
         if self.samples == 0 {
             return (None, self.plots);
         }
+        if self.observer.mismatched > 0 {
+            notes.push(format!(
+                "{} observer estimates have another joint count than /plant/tau_ext",
+                self.observer.mismatched
+            ));
+        }
+        if self.err_n > 0 && self.tool_planes.is_none() && self.planes > 1 {
+            notes.push(
+                "no tool_planes in the metadata: the force error sums the force of every plane"
+                    .into(),
+            );
+        }
+        let obs = self.observer.figures();
         let t = |tick: u64| tick as f64 * period_s;
         let in_contact = self.contact_ticks > 0;
         let errs = self.err_n > 0;
@@ -366,9 +435,21 @@ impl ContactCollector {
             force_rms_error_n: errs.then(|| (self.err_sq / self.err_n as f64).sqrt()),
             force_max_error_n: errs.then_some(self.err_max),
             force_steady_error_n: steady,
+            tau_ext_estimate_samples: obs.map_or(0, |o| o.0),
+            tau_ext_estimate_rms_error_nm: obs.map(|o| o.1),
+            tau_ext_estimate_max_error_nm: obs.map(|o| o.2),
         };
         (Some(figures), self.plots)
     }
+}
+
+/// The bit mask of a `tool_planes` value (`"0,2"`; entries that are not
+/// a plane index below [`CONTACT_SLOTS`] are ignored).
+fn tool_plane_mask(v: &str) -> u32 {
+    v.split(',')
+        .filter_map(|i| i.trim().parse::<usize>().ok())
+        .filter(|&i| i < CONTACT_SLOTS)
+        .fold(0, |m, i| m | 1 << i)
 }
 
 /// Drops entries more than the pairing window before `tick`.
@@ -533,5 +614,134 @@ mod tests {
         let a = analyze_bytes("free.mcap", &bytes, &AnalyzeOptions::default()).unwrap();
         assert!(a.contact.is_none());
         assert!(report::json(&a)["contact_losses"].is_null());
+    }
+
+    /// Two planes: the tool's (0) presses with 12 N along −z as the
+    /// reference asks, the elbow's (1) pushes the robot with 5 N along +z
+    /// and 3 N along +x. The controlled force is the tool's alone: zero
+    /// error with `tool_planes = "0"`, where summing every plane would give
+    /// 12 − 7 = 5 N.
+    #[test]
+    fn the_force_error_counts_only_the_tool_planes() {
+        let write = |tool_planes: Option<&str>| {
+            let info = LogInfo {
+                period_ns: 1_000_000,
+                joint_names: vec!["j".into()],
+            };
+            let mut log = McapLog::new(Cursor::new(Vec::new()), info).unwrap();
+            if let Some(v) = tool_planes {
+                let mut run = std::collections::BTreeMap::new();
+                run.insert("period_ns".to_string(), "1000000".to_string());
+                run.insert("tool_planes".to_string(), v.to_string());
+                log.metadata("torqueloop.run", run).unwrap();
+            }
+            for k in 0..50u64 {
+                let mut s = StateMsg::with_dof(1).unwrap();
+                s.seq = k;
+                s.fill(&[0.0], &[0.0], &[0.0]).unwrap();
+                let mut contact = ContactRecord::zeroed();
+                contact.count = 2;
+                contact.active = 0b11;
+                contact.force[0] = [0.0, 0.0, 12.0];
+                contact.normal_force[0] = 12.0;
+                contact.force[1] = [3.0, 0.0, 5.0];
+                contact.normal_force[1] = 5.0;
+                contact.penetration = [1e-3, 1e-3, 0.0, 0.0];
+                let rec = PlantRecord {
+                    state: s,
+                    contact,
+                    ..PlantRecord::zeroed()
+                };
+                log.write_plant(&rec, None).unwrap();
+                log.write_force_reference(k, 0, &[0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+                    .unwrap();
+            }
+            log.finish().unwrap().into_inner()
+        };
+        let figures = |bytes: &[u8]| {
+            let a = analyze_bytes("c.mcap", bytes, &AnalyzeOptions::default()).unwrap();
+            (a.contact.unwrap(), a.notes)
+        };
+        let (c, _) = figures(&write(Some("0")));
+        assert_eq!(c.force_error_samples, 50);
+        assert_eq!(c.force_rms_error_n, Some(0.0));
+        assert_eq!(c.force_max_error_n, Some(0.0));
+        // the mean contact force is still that of every plane
+        assert_eq!(c.contact_force_mean_n, Some(17.0));
+        // the elbow is not the tool's: with no tool plane there is no force
+        // along the reference at all
+        let (c, _) = figures(&write(Some("")));
+        assert_eq!(c.force_max_error_n, Some(12.0));
+        // an old log without the key: every plane, and a note saying so
+        let (c, notes) = figures(&write(None));
+        assert!((c.force_max_error_n.unwrap() - 5.0).abs() < 1e-12);
+        assert!(notes.iter().any(|n| n.contains("tool_planes")), "{notes:?}");
+        assert_eq!(super::tool_plane_mask("0, 2,x,9"), 0b101);
+    }
+
+    /// `/plant/tau_ext` against `/controller/tau_ext_estimate`, paired by
+    /// the answered state: the estimate lags the truth by one tick.
+    #[test]
+    fn the_observer_error_pairs_the_estimate_with_the_truth_of_its_state() {
+        use crate::ipc::CommandMsg;
+        use crate::ipc::telemetry::{ControllerRecord, record_flags};
+        let info = LogInfo {
+            period_ns: 1_000_000,
+            joint_names: vec!["a".into(), "b".into()],
+        };
+        let truth = |k: u64| [0.1 * k as f64, -2.0];
+        let est = |k: u64| [0.1 * k as f64 - 0.3, -2.0 + 0.4]; // ‖e‖ = 0.5
+        let mut log = McapLog::new(Cursor::new(Vec::new()), info).unwrap();
+        for k in 0..40u64 {
+            let mut s = StateMsg::with_dof(2).unwrap();
+            s.seq = k;
+            s.fill(&[0.0, 0.0], &[0.0, 0.0], &[0.0, 0.0]).unwrap();
+            let mut contact = ContactRecord::zeroed();
+            contact.count = 1;
+            let mut tau_ext = [0.0; crate::ipc::MAX_DOF];
+            tau_ext[..2].copy_from_slice(&truth(k));
+            let rec = PlantRecord {
+                state: s,
+                contact,
+                tau_ext,
+                ..PlantRecord::zeroed()
+            };
+            log.write_plant(&rec, None).unwrap();
+            // the answer to state k − 1 arrives after state k is logged;
+            // tick 10's estimate is off by 2 (the max)
+            if k >= 1 {
+                let mut cmd = CommandMsg::answering(&s, 0);
+                cmd.answers_seq = k - 1;
+                cmd.dof = 2;
+                let mut r = ControllerRecord {
+                    log_seq: k - 1,
+                    cmd,
+                    contact_flags: record_flags::OBSERVER,
+                    ..ControllerRecord::zeroed()
+                };
+                let mut e = est(k - 1);
+                if k - 1 == 10 {
+                    e[0] += 1.7; // [1.4, 0.4]
+                }
+                r.tau_ext_estimate[..2].copy_from_slice(&e);
+                log.write_controller(&r).unwrap();
+            }
+        }
+        let bytes = log.finish().unwrap().into_inner();
+        let a = analyze_bytes("o.mcap", &bytes, &AnalyzeOptions::default()).unwrap();
+        let c = a.contact.as_ref().unwrap();
+        // states 0..=38 have their answer
+        assert_eq!(c.tau_ext_estimate_samples, 39);
+        let e10 = (1.4f64 * 1.4 + 0.4 * 0.4).sqrt();
+        let rms = ((38.0 * 0.25 + e10 * e10) / 39.0).sqrt();
+        assert!((c.tau_ext_estimate_rms_error_nm.unwrap() - rms).abs() < 1e-12);
+        assert!((c.tau_ext_estimate_max_error_nm.unwrap() - e10).abs() < 1e-12);
+        let j = report::json(&a);
+        assert!(j["tau_ext_estimate_rms_error_nm"].is_number());
+        assert!(j["tau_ext_estimate_max_error_nm"].is_number());
+        assert!(report::text(&a).contains("observer τ_ext error"));
+        // the comparison shows it
+        let cmp = crate::analysis::compare::text(&[a.clone(), a]);
+        assert!(cmp.contains("observer τ_ext RMS error"), "{cmp}");
     }
 }

@@ -33,6 +33,7 @@ pub mod compare;
 pub mod contact;
 pub mod estimates;
 pub mod limits;
+pub mod observer;
 pub mod plots;
 pub mod report;
 mod run;

@@ -460,6 +460,19 @@ fn contact_section(c: &super::contact::ContactFigures) -> Section {
             ),
         ]);
     }
+    if c.tau_ext_estimate_samples > 0 {
+        t.row(vec![
+            format!(
+                "observer τ_ext error RMS / max [N·m] ({} ticks)",
+                c.tau_ext_estimate_samples
+            ),
+            format!(
+                "{} / {}",
+                opt(c.tau_ext_estimate_rms_error_nm),
+                opt(c.tau_ext_estimate_max_error_nm)
+            ),
+        ]);
+    }
     t
 }
 
@@ -483,6 +496,14 @@ fn contact_json(run: &RunAnalysis, m: &mut Map<String, Value>) {
     m.insert("force_rms_error_n".into(), f(|c| c.force_rms_error_n));
     m.insert("force_max_error_n".into(), f(|c| c.force_max_error_n));
     m.insert("force_steady_error_n".into(), f(|c| c.force_steady_error_n));
+    m.insert(
+        "tau_ext_estimate_rms_error_nm".into(),
+        f(|c| c.tau_ext_estimate_rms_error_nm),
+    );
+    m.insert(
+        "tau_ext_estimate_max_error_nm".into(),
+        f(|c| c.tau_ext_estimate_max_error_nm),
+    );
 }
 
 /// The table for people.
@@ -527,7 +548,9 @@ fn latency_obj(r: &LatencyRow) -> Value {
 /// figures `contact_force_mean_n`, `peak_contact_force_n`,
 /// `contact_losses`, `time_in_contact_s`, `penetration_max_m`,
 /// `contact_energy_injected_j`, `force_rms_error_n`, `force_max_error_n`,
-/// `force_steady_error_n` (null without contact); more detail follows
+/// `force_steady_error_n`, `tau_ext_estimate_rms_error_nm`,
+/// `tau_ext_estimate_max_error_nm` (null without contact, the last two
+/// also without the observer); more detail follows
 /// them, and for adaptive runs `parameter_estimates` (`{names, true,
 /// initial, final, lyapunov, …}`, [`super::estimates::ParameterEstimates`]).
 pub fn json(run: &RunAnalysis) -> Value {

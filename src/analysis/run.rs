@@ -1034,6 +1034,7 @@ impl LogVisitor for RunAnalyzer<'_> {
 
     fn metadata(&mut self, name: &str, e: &BTreeMap<String, String>) {
         self.estimates.metadata(name, e);
+        self.contact.metadata(name, e);
         let s = |k: &str| e.get(k).cloned();
         let num = |k: &str| {
             e.get(k)

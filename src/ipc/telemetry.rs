@@ -89,7 +89,7 @@ pub const NO_COMMAND: u64 = u64::MAX;
 ///
 /// `state.seq = k` is the state published at the end of the tick (state 0,
 /// published before the first tick, has all timing fields 0). Plain old
-/// data without padding (616 bytes).
+/// data without padding (712 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("torqueloop::PlantRecord")]
@@ -118,6 +118,11 @@ pub struct PlantRecord {
     pub events: u32,
     /// The true contact of every plane at the published state.
     pub contact: ContactRecord,
+    /// The plant's true external joint torque at the published state,
+    /// `τ_ext = Σ_c J_cᵀ F_c` of the contact forces in `contact` (first
+    /// `dof`; zero in free space): what the controller's momentum observer
+    /// estimates.
+    pub tau_ext: [f64; MAX_DOF],
 }
 
 /// Contact planes a [`ContactRecord`] has room for.
@@ -192,6 +197,7 @@ impl PlantRecord {
             missed: 0,
             events: 0,
             contact: ContactRecord::zeroed(),
+            tau_ext: [0.0; MAX_DOF],
         }
     }
 }
@@ -1136,9 +1142,13 @@ mod tests {
         assert_eq!(size_of::<ContactRecord>(), 8 + 5 * 8 * MAX_CONTACTS);
         assert_eq!(size_of::<ContactRecord>(), 168);
         assert_eq!(offset_of!(ContactRecord, force), 8);
-        assert_eq!(size_of::<PlantRecord>(), size_of::<StateMsg>() + 48 + 168);
-        assert_eq!(size_of::<PlantRecord>(), 616);
+        assert_eq!(
+            size_of::<PlantRecord>(),
+            size_of::<StateMsg>() + 48 + 168 + 8 * MAX_DOF
+        );
+        assert_eq!(size_of::<PlantRecord>(), 712);
         assert_eq!(offset_of!(PlantRecord, contact), 448);
+        assert_eq!(offset_of!(PlantRecord, tau_ext), 616);
         let s = |active, f: f64| crate::sim::ContactState {
             active,
             penetration: if active { 1e-3 } else { -0.1 },

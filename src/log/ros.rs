@@ -23,6 +23,7 @@
 //! | `/sensor/wrench`           | geometry_msgs/msg/WrenchStamped (the `[sensor]`'s reading, its frame) |
 //! | `/contact`                 | torqueloop_msgs/msg/Contact (true contact per plane) |
 //! | `/reference/wrench`        | geometry_msgs/msg/WrenchStamped (a force law's reference, world) |
+//! | `/plant/tau_ext`           | sensor_msgs/msg/JointState (effort: the plant's true τ_ext = Σ J_cᵀ F_c, runs with contact planes) |
 //!
 //! Time base: every message's `header.stamp` and MCAP log time is plant
 //! time (`seq · period` of the state it belongs to, from 0); MCAP publish
@@ -50,6 +51,7 @@ pub const TOPIC_TAU_EXT_ESTIMATE: &str = "/controller/tau_ext_estimate";
 pub const TOPIC_SENSOR_WRENCH: &str = "/sensor/wrench";
 pub const TOPIC_CONTACT: &str = "/contact";
 pub const TOPIC_REFERENCE_WRENCH: &str = "/reference/wrench";
+pub const TOPIC_PLANT_TAU_EXT: &str = "/plant/tau_ext";
 
 /// Frame id of poses (the model's world frame).
 pub const WORLD_FRAME: &str = "world";

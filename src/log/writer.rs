@@ -65,6 +65,7 @@ struct Channels {
     sensor_wrench: u16,
     contact: u16,
     reference_wrench: u16,
+    plant_tau_ext: u16,
 }
 
 /// A channel of the log: what a live view needs to serve the same data.
@@ -173,12 +174,17 @@ impl<W: Write + Seek> McapLog<W> {
             sensor_wrench: channel(TOPIC_SENSOR_WRENCH, WrenchStamped::NAME)?,
             contact: channel(TOPIC_CONTACT, Contact::NAME)?,
             reference_wrench: channel(TOPIC_REFERENCE_WRENCH, WrenchStamped::NAME)?,
+            plant_tau_ext: 0,
         };
         let tf = channel(super::scene::TOPIC_TF, super::scene::TfMessage::NAME)?;
         let robot_description = channel(
             super::scene::TOPIC_ROBOT_DESCRIPTION,
             super::scene::RosString::NAME,
         )?;
+        let ch = Channels {
+            plant_tau_ext: channel(TOPIC_PLANT_TAU_EXT, JointState::NAME)?,
+            ..ch
+        };
         let js = JointState {
             name: info.joint_names.clone(),
             ..JointState::default()
@@ -284,8 +290,29 @@ impl<W: Write + Seek> McapLog<W> {
             };
             let t = self.log_time(s.seq);
             self.put(self.ch.contact, TOPIC_CONTACT, s.seq, t, s.t_pub_ns, &msg)?;
+            self.write_plant_tau_ext(rec)?;
         }
         Ok(())
+    }
+
+    /// `/plant/tau_ext` (runs with contact planes): the plant's true
+    /// `τ_ext = Σ_c J_cᵀ F_c` at the state, as the effort of a joint state.
+    fn write_plant_tau_ext(&mut self, rec: &PlantRecord) -> Result<(), LogError> {
+        let s = &rec.state;
+        let n = (s.dof as usize).min(crate::ipc::MAX_DOF);
+        let t = self.log_time(s.seq);
+        self.fill_joint_state(Time::from_ns(t), &[], &[], &rec.tau_ext[..n]);
+        let js = std::mem::take(&mut self.js);
+        let r = self.put(
+            self.ch.plant_tau_ext,
+            TOPIC_PLANT_TAU_EXT,
+            s.seq,
+            t,
+            s.t_pub_ns,
+            &js,
+        );
+        self.js = js;
+        r
     }
 
     /// Every channel of the log.

@@ -338,6 +338,17 @@ impl PlantCore {
         ContactRecord::of(self.plant.contacts())
     }
 
+    /// The plant's true `τ_ext = Σ_c J_cᵀ F_c` at the current state
+    /// ([`Plant::contact_torque`](crate::sim::Plant::contact_torque)), the
+    /// first `dof` entries (for its telemetry record). Allocation-free.
+    pub fn tau_ext_record(&self) -> [f64; crate::ipc::MAX_DOF] {
+        let mut r = [0.0; crate::ipc::MAX_DOF];
+        let t = self.plant.contact_torque();
+        let n = t.len().min(crate::ipc::MAX_DOF);
+        r[..n].copy_from_slice(&t[..n]);
+        r
+    }
+
     /// The last [`tick`](Self::tick) had no command answering its state
     /// (the previous torque was held).
     pub fn last_missed(&self) -> bool {

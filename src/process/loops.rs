@@ -243,6 +243,9 @@ pub struct PlantTick<'a> {
     /// The true contact at the published state
     /// ([`PlantCore::contact_record`]).
     pub contact: ContactRecord,
+    /// The true `τ_ext` at the published state
+    /// ([`PlantCore::tau_ext_record`]).
+    pub tau_ext: [f64; crate::ipc::MAX_DOF],
 }
 
 impl PlantInstruments {
@@ -258,11 +261,17 @@ impl PlantInstruments {
     }
 
     /// Hand state 0 (published before the first tick) to the recorder.
-    pub fn initial(&mut self, state: &StateMsg, contact: ContactRecord) {
+    pub fn initial(
+        &mut self,
+        state: &StateMsg,
+        contact: ContactRecord,
+        tau_ext: [f64; crate::ipc::MAX_DOF],
+    ) {
         if let Some(p) = &mut self.pipe {
             p.push(PlantRecord {
                 state: *state,
                 contact,
+                tau_ext,
                 ..PlantRecord::zeroed()
             });
         }
@@ -297,6 +306,7 @@ impl PlantInstruments {
                 missed: t.applied.is_none() as u32,
                 events: t.events,
                 contact: t.contact,
+                tau_ext: t.tau_ext,
             });
         }
     }
@@ -667,7 +677,8 @@ impl PlantLoop {
                     self.deaths = self.monitor.deaths();
                     let mut s0 = *self.core.state();
                     s0.t_pub_ns = t_pub0;
-                    self.ins.initial(&s0, self.core.contact_record());
+                    self.ins
+                        .initial(&s0, self.core.contact_record(), self.core.tau_ext_record());
                     self.prev_pub = t_pub0;
                     Offer::Answered
                 }
@@ -790,6 +801,7 @@ impl PlantLoop {
             realtime,
             events: self.core.last_events(),
             contact: self.core.contact_record(),
+            tau_ext: self.core.tau_ext_record(),
         });
         self.prev_pub = s.t_pub_ns;
         Ok(if last { Flow::Stop } else { Flow::Continue })

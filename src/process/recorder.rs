@@ -261,11 +261,40 @@ fn contact_metadata<W: std::io::Write + std::io::Seek>(
             .map(|p| frames[p.frame].name.as_str())
             .collect();
         run.insert("contact_frames".into(), names.join(","));
+        run.insert("tool_planes".into(), tool_planes(exp));
     }
     if let Some(f) = exp.sensor_frame {
         run.insert("sensor_frame".into(), frames[f].name.clone());
         log.set_sensor_frame(&frames[f].name);
     }
+}
+
+/// The planes touched by the tool (`tool_planes`, comma-separated plane
+/// indices): those whose touching frame is on the end-effector frame's body
+/// or a body beyond it — the force a force law regulates
+/// (`analysis::contact`'s force error), unlike e.g. the elbow on a second
+/// surface.
+fn tool_planes(exp: &Experiment) -> String {
+    let m = &exp.plant_model;
+    let ee = m.frames[m.ee_frame].parent;
+    let on_tool = |frame: usize| {
+        let mut j = m.frames[frame].parent;
+        loop {
+            if j == ee {
+                return true;
+            }
+            match j {
+                Some(k) => j = m.joints[k].parent,
+                None => return false,
+            }
+        }
+    };
+    let planes = exp.environment.planes.iter().enumerate();
+    let idx: Vec<String> = planes
+        .filter(|(_, p)| on_tool(p.frame))
+        .map(|(i, _)| i.to_string())
+        .collect();
+    idx.join(",")
 }
 
 impl Recorder {
@@ -947,6 +976,7 @@ pub fn record_lockstep_in_process(
         &PlantRecord {
             state,
             contact: plant.contact_record(),
+            tau_ext: plant.tau_ext_record(),
             ..PlantRecord::zeroed()
         },
     )?;
@@ -997,6 +1027,7 @@ pub fn record_lockstep_in_process(
                 missed: missed as u32,
                 events: plant.last_events(),
                 contact: plant.contact_record(),
+                tau_ext: plant.tau_ext_record(),
             },
         )?;
         rec.tick()?;

@@ -261,6 +261,15 @@ impl Plant {
             .map(|s| s.read(&self.contacts, &self.sensor_pose))
     }
 
+    /// The true external joint torque of the environment at the current
+    /// state, `τ_ext = Σ_c J_cᵀ F_c` (Featherstone (5.24), every plane's
+    /// contact force through its point Jacobian), from the same evaluation
+    /// as [`contacts`](Self::contacts) and the sensor reading; zero in free
+    /// space. Allocation-free.
+    pub fn contact_torque(&self) -> &[f64] {
+        self.contact_tau.as_slice()
+    }
+
     /// The contact states and the sensor pose at the current `(q, q̇)`.
     fn refresh_contacts(&mut self) {
         if self.env.is_empty() && self.sensor.is_none() {
