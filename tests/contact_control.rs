@@ -202,3 +202,194 @@ fn impedance_settles_behind_the_wall_at_the_series_spring_force_and_the_observer
         "observer {est:?} vs Jᵀ F = {truth}"
     );
 }
+
+/// What a recorded run's log says at each state (by seq).
+#[derive(Default)]
+struct Logged {
+    topics: std::collections::HashMap<u16, String>,
+    q: std::collections::BTreeMap<u64, Vec<f64>>,
+    /// Per plane the force on the robot (world).
+    force: std::collections::BTreeMap<u64, Vec<Vector3<f64>>>,
+    tau_ext: std::collections::BTreeMap<u64, Vec<f64>>,
+    /// By the seq of the state it answers.
+    estimate: std::collections::BTreeMap<u64, Vec<f64>>,
+}
+
+impl torqueloop::log::reader::LogVisitor for Logged {
+    fn channel(&mut self, c: &torqueloop::log::reader::ChannelInfo) {
+        self.topics.insert(c.id, c.topic.clone());
+    }
+
+    fn message(&mut self, m: &torqueloop::log::reader::MessageRef<'_>) {
+        use torqueloop::log::reader::{JointStateBuf, decode_contact, decode_joint_state};
+        let seq = m.sequence as u64;
+        let mut js = JointStateBuf::default();
+        let mut effort = |js: &mut JointStateBuf| {
+            decode_joint_state(m.data, js, false).expect("a joint state");
+            js.effort.clone()
+        };
+        match self.topics[&m.channel_id].as_str() {
+            "/joint_states" => {
+                decode_joint_state(m.data, &mut js, false).expect("a joint state");
+                self.q.insert(seq, js.position.clone());
+            }
+            "/contact" => {
+                let c = decode_contact(m.data).expect("a contact message");
+                let f = c.force[..c.count as usize]
+                    .iter()
+                    .map(|v| Vector3::new(v.x, v.y, v.z))
+                    .collect();
+                self.force.insert(seq, f);
+            }
+            "/plant/tau_ext" => {
+                self.tau_ext.insert(seq, effort(&mut js));
+            }
+            "/controller/tau_ext_estimate" => {
+                self.estimate.insert(seq, effort(&mut js));
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The log of a recorded contact run carries the plant's true external
+/// torque: `/plant/tau_ext` is `Σ_c J_cᵀ F_c` of the logged `/contact`
+/// forces at the logged `q` (the library's frame Jacobian, moved to the
+/// contact point), and the momentum observer's logged estimate converges
+/// to it in the resting contact as its first-order dynamics
+/// `ṙ = K_O (τ_ext − r)` (De Luca & Mattone 2005, eq. (9)) allow:
+/// `|r_i(t) − τ_i(t)| ≤ e^{−K_O (t − t₀)} |r_i(t₀) − τ_i(t₀)| + max |τ̇_i| / K_O`
+/// on `[t₀, t]`. `analyze` reports the same error.
+#[test]
+fn the_logged_true_tau_ext_is_jt_f_and_the_observer_converges_to_it() {
+    use torqueloop::analysis::{AnalyzeOptions, analyze_file, report};
+    use torqueloop::process::recorder::record_lockstep_in_process;
+
+    let exp = experiment("panda_impedance_wall.toml");
+    let dir = std::env::temp_dir().join(format!("torqueloop-tau-ext-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("impedance.mcap");
+    record_lockstep_in_process(&exp, &path, 0.0).unwrap_or_else(|e| panic!("{e}"));
+    let mut logged = Logged::default();
+    torqueloop::log::reader::read_file(&path, &mut logged, &Default::default()).unwrap();
+    let m = &exp.plant_model;
+    let n = m.dof();
+    assert_eq!(logged.tau_ext.len() as u64, exp.ticks + 1, "one per state");
+
+    // 1. τ_ext = Σ_c J_cᵀ F_c, J_c = J_v − [c − o]× J_ω of the frame origin o
+    let mut d = Data::new(m);
+    let (mut in_contact, mut worst, mut largest) = (0, 0.0f64, 0.0f64);
+    for (seq, tau) in &logged.tau_ext {
+        let q = &logged.q[seq];
+        let forces = &logged.force[seq];
+        let mut want = DVector::<f64>::zeros(n);
+        for (p, f) in exp.environment.planes.iter().zip(forces) {
+            if f.norm() == 0.0 {
+                continue;
+            }
+            dynamics::frame_jacobian(m, &mut d, q, p.frame, ReferenceFrame::LocalWorldAligned);
+            let r = -p.normal * p.radius; // c − o
+            for j in 0..n {
+                let jv = Vector3::new(d.jacobian[(0, j)], d.jacobian[(1, j)], d.jacobian[(2, j)]);
+                let jw = Vector3::new(d.jacobian[(3, j)], d.jacobian[(4, j)], d.jacobian[(5, j)]);
+                want[j] += (jv - r.cross(&jw)).dot(f);
+            }
+        }
+        if want.amax() > 0.0 {
+            in_contact += 1;
+        }
+        let err = (DVector::from_column_slice(tau) - &want).amax();
+        worst = worst.max(err);
+        largest = largest.max(want.amax());
+    }
+    eprintln!(
+        "/plant/tau_ext vs Jᵀ F: max error {worst:.3e} N·m over {} states \
+         ({in_contact} in contact, max |Jᵀ F| {largest:.3} N·m)",
+        logged.tau_ext.len()
+    );
+    assert!(in_contact > 1000, "{in_contact} states in contact");
+    assert!(
+        worst <= 1e-12 * largest.max(1.0),
+        "max |τ_ext − Jᵀ F| = {worst:e}"
+    );
+
+    // 2. the observer in the resting contact, from t₀ = 1.2 s (the target
+    // stopped at 1 s; the robot settles). The error e = r − τ_ext of the
+    // discrete observer (`control::observer`, a = K_O Δ) obeys
+    // e_k = (1 − a) e_{k−1} − (1 − a) Δτ_k + a (τ̄_k − τ_k) + ε_k, so
+    // |e_k| ≤ b_k with b_k = e^{−a} b_{k−1} + |Δτ_k| (the sampled
+    // e^{−K_O (t − t₀)} |e(t₀)| + ∫ e^{−K_O (t − s)} |τ̇| ds), plus what the
+    // observer cannot tell from τ_ext (ε: the plant's friction regularised
+    // near q̇ = 0 and RK4 against the observer's trapezoidal quadrature),
+    // allowed as 1e-5 of the largest |τ_ext| (measured: ≤ 5e-6 N·m).
+    let k_o = 50.0; // [observer] gain of the experiment
+    assert_eq!(
+        exp.observer.as_ref().map(|g| g.as_slice().to_vec()),
+        Some(vec![k_o; n]),
+        "the experiment's observer gain"
+    );
+    let a = k_o * exp.period();
+    let floor = 1e-5 * largest;
+    let t0 = 1.2;
+    let k0 = (t0 / exp.period()).round() as u64;
+    let err_of = |k: u64, i: usize| (logged.estimate[&k][i] - logged.tau_ext[&k][i]).abs();
+    let mut b: Vec<f64> = (0..n).map(|i| err_of(k0, i)).collect();
+    let e0 = b.clone();
+    let (mut checked, mut tail, mut sq, mut max_norm) = (0u64, 0.0f64, 0.0f64, 0.0f64);
+    for k in k0 + 1..=exp.ticks {
+        let (Some(est), Some(truth)) = (logged.estimate.get(&k), logged.tau_ext.get(&k)) else {
+            panic!("state {k} has no estimate or no truth");
+        };
+        let prev = &logged.tau_ext[&(k - 1)];
+        for i in 0..n {
+            b[i] = (-a).exp() * b[i] + (truth[i] - prev[i]).abs();
+            let err = (est[i] - truth[i]).abs();
+            assert!(
+                err <= b[i] + floor,
+                "t = {} s joint {i}: |r − τ_ext| = {err:e} > {:e} + {floor:e}",
+                k as f64 * exp.period(),
+                b[i]
+            );
+            if k as f64 * exp.period() >= 2.0 {
+                tail = tail.max(err);
+            }
+        }
+        let e2: f64 = (0..n).map(|i| (est[i] - truth[i]).powi(2)).sum();
+        if k as f64 * exp.period() >= 2.0 {
+            sq += e2;
+            max_norm = max_norm.max(e2.sqrt());
+            checked += 1;
+        }
+    }
+    eprintln!(
+        "observer from t₀ = {t0} s: initial error {e0:?} N·m, \
+         largest error after 2 s {tail:e} N·m, envelope at the end {b:?}"
+    );
+    assert!(checked > 900);
+    // converged: after 2 s within 1e-5 of the contact torque
+    assert!(tail <= floor, "{tail:e} N·m");
+
+    // 3. analyze reports the same error (‖r − τ_ext‖ per state, from 2 s)
+    let opts = AnalyzeOptions {
+        from_s: Some(2.0),
+        ..Default::default()
+    };
+    let a = analyze_file(&path, &opts, &mut |_, _| {}).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    let c = a.contact.as_ref().expect("contact figures");
+    eprintln!(
+        "analyze from 2 s: τ_ext estimate RMS {:?} max {:?} N·m ({} ticks)",
+        c.tau_ext_estimate_rms_error_nm,
+        c.tau_ext_estimate_max_error_nm,
+        c.tau_ext_estimate_samples
+    );
+    assert_eq!(c.tau_ext_estimate_samples, checked);
+    let rms = (sq / checked as f64).sqrt();
+    let got_rms = c.tau_ext_estimate_rms_error_nm.expect("observer error");
+    assert!(
+        (got_rms - rms).abs() <= 1e-12 * rms.max(1e-300),
+        "{got_rms} vs {rms}"
+    );
+    assert_eq!(c.tau_ext_estimate_max_error_nm, Some(max_norm));
+    assert!(report::json(&a)["tau_ext_estimate_rms_error_nm"].is_number());
+}
