@@ -224,7 +224,7 @@ impl torqueloop::log::reader::LogVisitor for Logged {
         use torqueloop::log::reader::{JointStateBuf, decode_contact, decode_joint_state};
         let seq = m.sequence as u64;
         let mut js = JointStateBuf::default();
-        let mut effort = |js: &mut JointStateBuf| {
+        let effort = |js: &mut JointStateBuf| {
             decode_joint_state(m.data, js, false).expect("a joint state");
             js.effort.clone()
         };
