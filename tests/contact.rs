@@ -445,3 +445,85 @@ frame = "tip"
     assert_eq!(j["contact_losses"], serde_json::json!(losses));
     assert!(j["force_rms_error_n"].is_null());
 }
+
+/// The run metadata names the planes the tool touches (`tool_planes`):
+/// the tip's plane (the end effector), not the one of the first link; and
+/// every state has its `/plant/tau_ext`.
+#[test]
+fn the_log_names_the_tool_planes_and_carries_the_true_tau_ext() {
+    use std::collections::BTreeMap;
+    use torqueloop::config::{Experiment, Overrides};
+    use torqueloop::log::reader::{ChannelInfo, LogVisitor, MessageRef, read_file};
+    use torqueloop::process::recorder::record_lockstep_in_process;
+
+    let text = r#"[experiment]
+name = "tool_planes"
+robot = "robots/planar2r.toml"
+rate_hz = 1000.0
+duration = 0.05
+clock = "lockstep"
+q0 = [0.0, 1.5]
+
+[controller]
+law = "pd_gravity"
+kp = 60.0
+
+[trajectory.joint]
+type = "hold"
+q = [0.0, 1.2]
+
+[[environment.plane]]
+frame = "tip"
+point = [0.56, 0.0, 0.0]
+normal = [-1.0, 0.0, 0.0]
+stiffness = 2.0e4
+damping = 20.0
+
+[[environment.plane]]
+frame = "link1"
+point = [0.0, -0.5, 0.0]
+normal = [0.0, 1.0, 0.0]
+stiffness = 2.0e4
+damping = 20.0
+"#;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tool_planes.toml");
+    let exp =
+        Experiment::from_str(text, &path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let dir = std::env::temp_dir().join(format!("torqueloop-tool-planes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("tool_planes.mcap");
+    record_lockstep_in_process(&exp, &log, 0.0).unwrap();
+    #[derive(Default)]
+    struct V {
+        run: BTreeMap<String, String>,
+        tau_ext_channel: Option<u16>,
+        tau_ext: u64,
+    }
+    impl LogVisitor for V {
+        fn channel(&mut self, c: &ChannelInfo) {
+            if c.topic == "/plant/tau_ext" {
+                assert_eq!(c.schema_name, "sensor_msgs/msg/JointState");
+                self.tau_ext_channel = Some(c.id);
+            }
+        }
+        fn message(&mut self, m: &MessageRef<'_>) {
+            if Some(m.channel_id) == self.tau_ext_channel {
+                self.tau_ext += 1;
+            }
+        }
+        fn metadata(&mut self, name: &str, e: &BTreeMap<String, String>) {
+            if name == "torqueloop.run" {
+                self.run = e.clone();
+            }
+        }
+    }
+    let mut v = V::default();
+    read_file(&log, &mut v, &Default::default()).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(
+        v.run.get("contact_frames").map(String::as_str),
+        Some("tip,link1")
+    );
+    assert_eq!(v.run.get("tool_planes").map(String::as_str), Some("0"));
+    assert_eq!(v.tau_ext, exp.ticks + 1);
+}
