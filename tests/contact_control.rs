@@ -393,3 +393,58 @@ fn the_logged_true_tau_ext_is_jt_f_and_the_observer_converges_to_it() {
     assert_eq!(c.tau_ext_estimate_max_error_nm, Some(max_norm));
     assert!(report::json(&a)["tau_ext_estimate_rms_error_nm"].is_number());
 }
+
+/// Admittance control (`control::admittance`) at rest against the wall:
+/// the closed form of the outer loop's statics with an exact inner motion
+/// loop, `f_e = K_w (K_a d + f_d) / (K_a + K_w)` (Siciliano et al. §9.3),
+/// within 1 %: 20.83 N for the shipped experiment (`K_a` = 1000 N/m, the
+/// target 2 cm behind the wall, `f_d` = 5 N), and `f_e = f_d` = 10 N for
+/// `K_a = 0` (force control by the integrating admittance); frictionless:
+/// no tangential force.
+#[test]
+fn admittance_settles_at_the_closed_form_force() {
+    let path = common::repo_path("configs/panda_admittance_wall.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let over = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        ..Default::default()
+    };
+    let kw = 5000.0;
+    let d = 0.02;
+    for (ka, fd) in [(1000.0, 5.0), (0.0, 10.0)] {
+        let t = text
+            .replace(
+                "admittance_stiffness = 1000.0",
+                &format!("admittance_stiffness = {ka:?}"),
+            )
+            .replace(
+                "force = [5.0, 0.0, 0.0]",
+                &format!("force = [{fd:?}, 0.0, 0.0]"),
+            );
+        let exp = Experiment::from_str(&t, &path, &over).unwrap_or_else(|e| panic!("{e}"));
+        let mut peak = 0.0f64;
+        let (plant, _) = run(&exp, |k| peak = peak.max(k.contact.normal_force));
+        let c = plant.plant().contacts()[0];
+        let want = kw * (ka * d + fd) / (ka + kw);
+        eprintln!(
+            "admittance K_a = {ka}, f_d = {fd}: F_n {} N (closed form {want} N), \
+             penetration {} m, peak {peak} N",
+            c.normal_force, c.penetration
+        );
+        assert!(
+            ((c.normal_force - want) / want).abs() < 0.01,
+            "K_a = {ka}: normal force {} N, closed form {want} N",
+            c.normal_force
+        );
+        assert!(
+            ((c.penetration - want / kw) / (want / kw)).abs() < 0.01,
+            "penetration {} m",
+            c.penetration
+        );
+        assert!(
+            c.force.y.abs() + c.force.z.abs() < 1e-9,
+            "frictionless: {}",
+            c.force
+        );
+    }
+}

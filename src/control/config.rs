@@ -3,7 +3,7 @@
 //! ```toml
 //! [controller]
 //! law = "opspace"          # "pd" | "pd_gravity" | "computed_torque" | "cartesian_pd" | "opspace"
-//!                          # (| "adaptive" | "cartesian_impedance" | "hybrid_force": own keys, below)
+//!                          # (| "adaptive" | "cartesian_impedance" | "hybrid_force" | "admittance": own keys, below)
 //! kp = 400.0               # one number, or a list: per joint (joint laws) / per task axis
 //! kd = 40.0                # optional, default 2√kp entry by entry
 //! orientation = true       # optional: 6-D task (default: true for spatial arms with ≥ 6 joints)
@@ -45,6 +45,11 @@
 //! `force_integral_limit`, `force_source`, `contact_threshold`,
 //! `approach_velocity` ([`super::hybrid::HybridLawConfig`]).
 //!
+//! `admittance` ([`super::Admittance`]) takes the `opspace` keys for its
+//! inner motion law plus `admittance_mass`, `admittance_damping`,
+//! `admittance_stiffness`, `force`, `force_source`
+//! ([`super::admittance::AdmittanceLawConfig`]).
+//!
 //! Joint laws (`pd`, `pd_gravity`, `computed_torque`) take `kp`, `kd`,
 //! `orientation`, `damping` and `manipulability_threshold` (the last three
 //! matter only for the IK of a Cartesian reference); any other key is an
@@ -52,6 +57,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::admittance::{Admittance, AdmittanceLawConfig};
 use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
 use super::gains::{Gains, opt_scalar_or_list, scalar_or_list};
 use super::hybrid::{ForceSource, HybridForce, HybridLawConfig};
@@ -91,6 +97,8 @@ pub enum ControllerConfig {
     CartesianImpedance(ImpedanceLawConfig),
     /// [`HybridForce`] (boxed: by far the largest table).
     HybridForce(Box<HybridLawConfig>),
+    /// [`Admittance`] (boxed, as the hybrid law's table).
+    Admittance(Box<AdmittanceLawConfig>),
 }
 
 impl ControllerConfig {
@@ -111,6 +119,9 @@ impl ControllerConfig {
             "orientation_stiffness",
             "damping_ratio",
             "force",
+            "admittance_mass",
+            "admittance_damping",
+            "admittance_stiffness",
         ],
         // the untagged enum behind them (`gains::ScalarOrList`)
         number_or_list_enum: "ScalarOrList",
@@ -129,13 +140,21 @@ impl ControllerConfig {
     /// Whether the law reads the momentum observer's estimate (the
     /// experiment then runs one even without an `[observer]` section).
     pub fn needs_observer(&self) -> bool {
-        matches!(self, Self::HybridForce(c) if c.force_source == ForceSource::Observer)
+        match self {
+            Self::HybridForce(c) => c.force_source == ForceSource::Observer,
+            Self::Admittance(c) => c.force_source == ForceSource::Observer,
+            _ => false,
+        }
     }
 
     /// Whether the law reads the force/torque sensor (the experiment must
     /// have a `[sensor]`).
     pub fn needs_sensor(&self) -> bool {
-        matches!(self, Self::HybridForce(c) if c.force_source == ForceSource::Sensor)
+        match self {
+            Self::HybridForce(c) => c.force_source == ForceSource::Sensor,
+            Self::Admittance(c) => c.force_source == ForceSource::Sensor,
+            _ => false,
+        }
     }
 
     /// The `law` tag, as [`Controller::name`] will report it.
@@ -149,6 +168,7 @@ impl ControllerConfig {
             Self::Adaptive(_) => "adaptive",
             Self::CartesianImpedance(_) => "cartesian_impedance",
             Self::HybridForce(_) => "hybrid_force",
+            Self::Admittance(_) => "admittance",
         }
     }
 }
@@ -361,6 +381,7 @@ pub fn build_controller(
             Box::new(CartesianImpedance::new(model, reference, c)?)
         }
         ControllerConfig::HybridForce(c) => Box::new(HybridForce::new(model, reference, c)?),
+        ControllerConfig::Admittance(c) => Box::new(Admittance::new(model, reference, c)?),
     })
 }
 
@@ -379,6 +400,16 @@ mod tests {
                 "stiffness" => "law = \"cartesian_impedance\"\nstiffness = \"x\"\n".to_string(),
                 "force" => "law = \"hybrid_force\"\nkp = 1.0\nselection = [1, 0]\nforce = \"x\"\n"
                     .to_string(),
+                k @ ("admittance_mass" | "admittance_damping" | "admittance_stiffness") => {
+                    let mut t = String::from("law = \"admittance\"\nkp = 1.0\n");
+                    for other in ["admittance_mass", "admittance_damping"] {
+                        if other != k {
+                            t.push_str(&format!("{other} = 1.0\n"));
+                        }
+                    }
+                    t.push_str(&format!("{k} = \"x\"\n"));
+                    t
+                }
                 k @ ("orientation_stiffness" | "damping_ratio") => {
                     format!("law = \"cartesian_impedance\"\nstiffness = 1.0\n{k} = \"x\"\n")
                 }

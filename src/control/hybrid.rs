@@ -537,43 +537,55 @@ impl HybridForce {
         self.rot * self.reference.at(since)
     }
 
-    /// The measured wrench the tool exerts on the environment, world axes
-    /// about the end-effector origin (`F_m = −F_ext`); `None` without a
-    /// measurement. Needs `J`, `J̄` and the joint placements current.
+    /// The measured wrench the tool exerts on the environment
+    /// ([`measured_wrench`]).
     fn measured(&self) -> Option<Vector6<f64>> {
-        let (d, k, n) = (&self.s.c.data, self.s.k(), self.s.c.dof());
-        let ext = match self.source {
-            ForceSource::Observer => {
-                if !self.has_tau_ext {
-                    return None;
-                }
-                let mut f = Vector6::zeros();
-                for r in 0..k {
-                    f[r] = (0..n).map(|c| d.jbar[(c, r)] * self.tau_ext[c]).sum();
-                }
-                f
-            }
-            ForceSource::Sensor => {
-                let w = self.wrench?;
-                let (parent, placement) = *d.frames.get(w.frame)?;
-                let pose = match parent {
-                    Some(p) => d.o_m_i[p].compose(&placement),
-                    None => placement,
-                };
-                let f = pose.rot * Vector3::new(w.wrench[0], w.wrench[1], w.wrench[2]);
-                let m_s = pose.rot * Vector3::new(w.wrench[3], w.wrench[4], w.wrench[5]);
-                // moment about the end-effector origin
-                let ee = d.o_m_f[self.s.c.frame].trans;
-                let m = m_s + (pose.trans - ee).cross(&f);
-                let mut v = Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
-                for i in k..6 {
-                    v[i] = 0.0;
-                }
-                v
-            }
-        };
-        Some(-ext)
+        let tau_ext = self.has_tau_ext.then_some(&self.tau_ext);
+        measured_wrench(&self.s, self.source, tau_ext, self.wrench.as_ref())
     }
+}
+
+/// The measured wrench the tool exerts on the environment, world axes
+/// about the end-effector origin (`F_m = −F_ext`), from `source`: the
+/// observer's `τ_ext` through `J̄ᵀ`, or the sensor reading moved to the
+/// end-effector origin; `None` without that measurement. Needs `J`, `J̄`
+/// and the joint placements of `s` current. Allocation-free.
+pub(super) fn measured_wrench(
+    s: &TaskCore,
+    source: ForceSource,
+    tau_ext: Option<&DVector<f64>>,
+    wrench: Option<&SensorWrench>,
+) -> Option<Vector6<f64>> {
+    let (d, k, n) = (&s.c.data, s.k(), s.c.dof());
+    let ext = match source {
+        ForceSource::Observer => {
+            let tau_ext = tau_ext?;
+            let mut f = Vector6::zeros();
+            for r in 0..k {
+                f[r] = (0..n).map(|c| d.jbar[(c, r)] * tau_ext[c]).sum();
+            }
+            f
+        }
+        ForceSource::Sensor => {
+            let w = wrench?;
+            let (parent, placement) = *d.frames.get(w.frame)?;
+            let pose = match parent {
+                Some(p) => d.o_m_i[p].compose(&placement),
+                None => placement,
+            };
+            let f = pose.rot * Vector3::new(w.wrench[0], w.wrench[1], w.wrench[2]);
+            let m_s = pose.rot * Vector3::new(w.wrench[3], w.wrench[4], w.wrench[5]);
+            // moment about the end-effector origin
+            let ee = d.o_m_f[s.c.frame].trans;
+            let m = m_s + (pose.trans - ee).cross(&f);
+            let mut v = Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+            for i in k..6 {
+                v[i] = 0.0;
+            }
+            v
+        }
+    };
+    Some(-ext)
 }
 
 impl Controller for HybridForce {

@@ -20,6 +20,7 @@
 //! | `adaptive`         | [`Adaptive`]      | `τ = Y(q, q̇, q̇_r, q̈_r) â − K_D s`, `â̇ = −Γ Yᵀ s` (Slotine–Li)     |
 //! | `cartesian_impedance` | [`CartesianImpedance`] | `τ = Jᵀ(K e_x − D ẋ) + C q̇ + g` (+ null-space posture), [`impedance`] |
 //! | `hybrid_force`     | [`HybridForce`]   | `F = Λ(Ω_m ẍ* − Ω_f K_v ẋ) + Ω_f(F_d + K_P,f(F_d − F_m) + F_I) + μ + p`, [`hybrid`] |
+//! | `admittance`       | [`Admittance`]    | `M_a δ̈ + D_a δ̇ + K_a δ = F_ext − F_ref`, opspace on `x_d + δ` with `F_m` cancelled, [`admittance`] |
 //!
 //! Every law except `pd` adds friction compensation `τ_f(q̇)` computed
 //! from the controller's model (nothing when that model has no friction).
@@ -76,6 +77,7 @@
 //! ASME J. Dyn. Syst. Meas. Control 103, 1981 (PD + gravity stability).
 
 mod adaptive;
+pub mod admittance;
 mod config;
 mod core;
 mod gains;
@@ -97,6 +99,7 @@ use thiserror::Error;
 use crate::trajectory::{CartesianTrajectory, JointTrajectory};
 
 pub use adaptive::{AdaptSet, Adaptive};
+pub use admittance::{Admittance, AdmittanceLawConfig};
 pub use config::{
     AdaptiveLawConfig, ControllerConfig, JointLawConfig, TaskLawConfig, build_controller,
 };
