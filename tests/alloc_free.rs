@@ -210,8 +210,8 @@ fn plant_steps_with_contact_do_not_allocate() {
     }
 }
 
-/// The contact laws' ticks (`cartesian_impedance`, `hybrid_force` with the
-/// sensor and with the observer) through the controller core, which also
+/// The contact laws' ticks (`cartesian_impedance`, `hybrid_force` and
+/// `admittance` with the sensor and with the observer) through the controller core, which also
 /// runs the momentum observer and hands the law the sensor wrench: states
 /// from the plant in contact, only the controller's answers counted.
 #[test]
@@ -228,14 +228,17 @@ fn contact_law_ticks_and_the_observer_do_not_allocate() {
         ("planar2r_hybrid_wall.toml", true),
         ("panda_wiping.toml", false),
         ("panda_impedance_wall.toml", false),
+        ("panda_admittance_wall.toml", false),
+        ("panda_admittance_wall.toml", true),
     ] {
         let path = common::repo_path("configs").join(file);
         let mut exp = Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"));
         if observer {
-            let ControllerConfig::HybridForce(c) = &mut exp.controller else {
-                panic!("{file}: not hybrid");
-            };
-            c.force_source = ForceSource::Observer;
+            match &mut exp.controller {
+                ControllerConfig::HybridForce(c) => c.force_source = ForceSource::Observer,
+                ControllerConfig::Admittance(c) => c.force_source = ForceSource::Observer,
+                _ => panic!("{file}: not a force law"),
+            }
         }
         let mut plant = PlantCore::new(&PlantSetup::of(&exp), 0.0);
         let mut ctrl = ControllerCore::of(&exp).unwrap_or_else(|e| panic!("{e}"));
@@ -258,7 +261,7 @@ fn contact_law_ticks_and_the_observer_do_not_allocate() {
             count, 0,
             "{file} (observer: {observer}): {count} allocations"
         );
-        if exp.controller.law() == "hybrid_force" {
+        if matches!(exp.controller.law(), "hybrid_force" | "admittance") {
             assert!(
                 contact_ticks > 100,
                 "{file}: {contact_ticks} ticks in contact"

@@ -353,6 +353,28 @@ fn cases() -> Vec<Case> {
             "controller.force_source",
             &["needs a force/torque sensor", "[sensor] frame"],
         ),
+        exp(
+            "admittance without damping",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"admittance\"\nkp = 100.0\nadmittance_mass = 1.0\n\
+                 admittance_damping = [50.0, 0.0]\nforce_source = \"observer\"",
+            ),
+            Some("admittance_damping"),
+            "controller",
+            &["controller.admittance_damping: entry 1 is 0: must be finite and > 0"],
+        ),
+        exp(
+            "admittance mass sized for another task space",
+            exp_with(
+                "law = \"pd_gravity\"\nkp = 100.0",
+                "law = \"admittance\"\nkp = 100.0\nadmittance_mass = [1.0, 1.0, 1.0]\n\
+                 admittance_damping = 50.0\nforce_source = \"observer\"",
+            ),
+            Some("admittance_mass"),
+            "controller",
+            &["controller.admittance_mass has 3 entries, the task space has 2 translational axes"],
+        ),
         // ---- controller, trajectory
         exp(
             "DOF mismatch between controller gains and model",
