@@ -395,3 +395,91 @@ impl Controller for Admittance {
         "admittance"
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Isometry3;
+
+    use super::*;
+    use crate::control::ControllerConfig;
+    use crate::control::contact_tests::robot;
+    use crate::trajectory::CartesianTrajectory;
+
+    fn law(extra: &str) -> Result<Admittance, ControlError> {
+        let cfg: ControllerConfig = toml::from_str(&format!(
+            "law = \"admittance\"\nkp = 100.0\nadmittance_mass = 1.0\n{extra}"
+        ))
+        .unwrap();
+        let ControllerConfig::Admittance(c) = cfg else {
+            panic!("not admittance");
+        };
+        let hold = CartesianTrajectory::hold(Isometry3::translation(0.5, 0.3, 0.0)).unwrap();
+        Admittance::new(robot("planar2r"), Reference::Cartesian(hold), &c)
+    }
+
+    /// Backward Euler settles at `K_a δ = F_ext − F_ref` exactly, and stays
+    /// bounded and monotone in energy even at `ω Δt = 10` (explicit Euler
+    /// diverges beyond 2).
+    #[test]
+    fn the_outer_loop_settles_at_its_statics_at_any_step() {
+        let mut a =
+            law("admittance_damping = 20.0\nadmittance_stiffness = 1.0e4\nforce = [1.0, -2.0]\n")
+                .unwrap();
+        assert_eq!(a.m, 2);
+        let f_ext = Vector3::new(3.0, 0.5, 7.0); // z is not a task axis
+        let want = Vector3::new((3.0 + 1.0) / 1e4, (0.5 - 2.0) / 1e4, 0.0);
+        let energy = |a: &Admittance| {
+            let e = a.delta - want;
+            (0..2)
+                .map(|i| 0.5 * a.mass[i] * a.delta_dot[i].powi(2) + 0.5 * a.stiff[i] * e[i].powi(2))
+                .sum::<f64>()
+        };
+        let mut prev = energy(&a);
+        for _ in 0..200 {
+            a.admittance_step(0.1, &f_ext);
+            let e = energy(&a);
+            assert!(e <= prev * (1.0 + 1e-12) + 1e-20, "energy rose: {prev} → {e}");
+            prev = e;
+        }
+        assert!((a.offset() - want).norm() < 1e-12, "{}", a.offset());
+        // no step without time
+        let before = a.offset();
+        assert_eq!(
+            a.admittance_step(0.0, &Vector3::new(1e3, 0.0, 0.0)),
+            Vector3::zeros()
+        );
+        assert_eq!(a.offset(), before);
+        // K_a = 0: the admittance integrates the force error at F / D_a
+        let mut a = law("admittance_damping = 20.0\nforce = [1.0, 0.0]\n").unwrap();
+        for _ in 0..20_000 {
+            a.admittance_step(1e-3, &Vector3::zeros());
+        }
+        assert!((a.delta_dot.x - 1.0 / 20.0).abs() < 1e-9, "{}", a.delta_dot);
+    }
+
+    #[test]
+    fn bad_parameters_name_their_key() {
+        let e = |extra: &str| law(extra).unwrap_err();
+        assert!(matches!(
+            e("admittance_damping = -1.0\n"),
+            ControlError::InvalidParameter {
+                field: "admittance_damping",
+                ..
+            }
+        ));
+        assert!(matches!(
+            e("admittance_damping = 1.0\nadmittance_stiffness = [1.0, -1.0]\n"),
+            ControlError::InvalidParameter {
+                field: "admittance_stiffness",
+                ..
+            }
+        ));
+        let c = e("admittance_damping = 1.0\nforce = [1.0, 0.0, 0.0]\n");
+        assert!(
+            matches!(&c, ControlError::Count { field, got: 3, expected: 2, .. } if field == "force"),
+            "{c}"
+        );
+        let c = e("admittance_damping = 1.0\nforce = [1.0, nan]\n").to_string();
+        assert!(c.contains("force") && c.contains("finite"), "{c}");
+    }
+}
