@@ -525,5 +525,7 @@ damping = 20.0
         Some("tip,link1")
     );
     assert_eq!(v.run.get("tool_planes").map(String::as_str), Some("0"));
+    // no selection of force directions for a motion law
+    assert!(!v.run.contains_key("force_directions"));
     assert_eq!(v.tau_ext, exp.ticks + 1);
 }

@@ -31,7 +31,14 @@
 //!   end-effector's body or a body beyond it: what a force law regulates);
 //!   a plane touched elsewhere (the elbow on a second surface) pushes the
 //!   robot but is not the controlled force. Logs without the key use every
-//!   plane (and say so in the notes).
+//!   plane (and say so in the notes). When the metadata has
+//!   `force_directions` (a law with a selection, `hybrid_force`: the
+//!   world-axes projection `P` on its force-controlled translational
+//!   directions, `Ω_f`), the error is the vector `P (f_ref − f)`:
+//!   `force_rms_error_n` and `force_max_error_n` of its norm (a force
+//!   axis whose reference is zero counts too), `force_steady_error_n` of
+//!   its component along `u`; for one force axis these are the figures
+//!   above.
 //! * The momentum observer's error, when the log has `/plant/tau_ext` and
 //!   `/controller/tau_ext_estimate` ([`super::observer`]):
 //!   `tau_ext_estimate_rms_error_nm`, `tau_ext_estimate_max_error_nm`.
@@ -140,6 +147,9 @@ pub(crate) struct ContactCollector {
     /// Bit i: plane i is touched by the tool (metadata `tool_planes`);
     /// `None`: not in the log, every plane counts.
     tool_planes: Option<u32>,
+    /// `P` of the metadata's `force_directions` (row-major).
+    force_directions: Option<[[f64; 3]; 3]>,
+    meta_notes: Vec<String>,
     observer: ObserverError,
     js: JointStateBuf,
 }
@@ -174,6 +184,8 @@ impl ContactCollector {
             steady: VecDeque::new(),
             plots: ContactPlots::default(),
             tool_planes: None,
+            force_directions: None,
+            meta_notes: Vec::new(),
             observer: ObserverError::new(skip_transient_s),
             js: JointStateBuf::default(),
         }
@@ -187,6 +199,16 @@ impl ContactCollector {
         }
         if let Some(v) = e.get("tool_planes") {
             self.tool_planes = Some(tool_plane_mask(v));
+        }
+        if let Some(v) = e.get("force_directions") {
+            match serde_json::from_str::<[[f64; 3]; 3]>(v) {
+                Ok(p) if p.iter().flatten().all(|x| x.is_finite()) => {
+                    self.force_directions = Some(p)
+                }
+                _ => self.meta_notes.push(format!(
+                    "ignored metadata force_directions = {v} (not a finite 3×3 array)"
+                )),
+            }
         }
     }
 
@@ -336,10 +358,19 @@ impl ContactCollector {
         if t < self.skip_transient_s {
             return;
         }
-        let e = mag - along;
+        let (e, size) = match &self.force_directions {
+            None => (mag - along, (mag - along).abs()),
+            Some(p) => {
+                let d = [r[0] - f[0], r[1] - f[1], r[2] - f[2]];
+                let pd: [f64; 3] =
+                    std::array::from_fn(|i| p[i][0] * d[0] + p[i][1] * d[1] + p[i][2] * d[2]);
+                let norm = (pd[0] * pd[0] + pd[1] * pd[1] + pd[2] * pd[2]).sqrt();
+                ((r[0] * pd[0] + r[1] * pd[1] + r[2] * pd[2]) / mag, norm)
+            }
+        };
         self.err_n += 1;
-        self.err_sq += e * e;
-        self.err_max = self.err_max.max(e.abs());
+        self.err_sq += size * size;
+        self.err_max = self.err_max.max(size);
         self.steady.push_back((t, e));
         while self
             .steady
@@ -386,6 +417,7 @@ impl ContactCollector {
         for m in &self.mismatched {
             notes.push(format!("ignored channel {m}"));
         }
+        notes.extend(self.meta_notes.iter().cloned());
         if self.decode_errors > 0 {
             notes.push(format!(
                 "{} contact messages could not be decoded",
@@ -743,5 +775,71 @@ mod tests {
         // the comparison shows it
         let cmp = crate::analysis::compare::text(&[a.clone(), a]);
         assert!(cmp.contains("observer τ_ext RMS error"), "{cmp}");
+    }
+
+    /// Two force-controlled axes (world x and z, `force_directions`), the
+    /// reference 12 N along −z only: the tool pressing exactly 12 N down
+    /// but also 3 N along x (and 1 N along the motion axis y) has a 3 N
+    /// error on the x force axis — invisible along the reference's
+    /// direction alone, which would report 0.
+    #[test]
+    fn the_force_error_is_measured_on_every_force_controlled_direction() {
+        let write = |directions: Option<&str>| {
+            let info = LogInfo {
+                period_ns: 1_000_000,
+                joint_names: vec!["j".into()],
+            };
+            let mut log = McapLog::new(Cursor::new(Vec::new()), info).unwrap();
+            let mut run = std::collections::BTreeMap::new();
+            run.insert("period_ns".to_string(), "1000000".to_string());
+            run.insert("tool_planes".to_string(), "0".to_string());
+            if let Some(d) = directions {
+                run.insert("force_directions".to_string(), d.to_string());
+            }
+            log.metadata("torqueloop.run", run).unwrap();
+            for k in 0..20u64 {
+                let mut s = StateMsg::with_dof(1).unwrap();
+                s.seq = k;
+                s.fill(&[0.0], &[0.0], &[0.0]).unwrap();
+                let mut contact = ContactRecord::zeroed();
+                contact.count = 1;
+                contact.active = 1;
+                contact.force[0] = [3.0, 1.0, 12.0]; // on the robot
+                contact.normal_force[0] = 12.0;
+                contact.penetration[0] = 1e-3;
+                let rec = PlantRecord {
+                    state: s,
+                    contact,
+                    ..PlantRecord::zeroed()
+                };
+                log.write_plant(&rec, None).unwrap();
+                log.write_force_reference(k, 0, &[0.0, 0.0, -12.0, 0.0, 0.0, 0.0])
+                    .unwrap();
+            }
+            log.finish().unwrap().into_inner()
+        };
+        let figures = |bytes: &[u8]| {
+            let a = analyze_bytes("c.mcap", bytes, &AnalyzeOptions::default()).unwrap();
+            (a.contact.unwrap(), a.notes)
+        };
+        let (c, _) = figures(&write(Some("[[1,0,0],[0,0,0],[0,0,1]]")));
+        assert_eq!(c.force_error_samples, 20);
+        assert!((c.force_rms_error_n.unwrap() - 3.0).abs() < 1e-12, "{c:?}");
+        assert!((c.force_max_error_n.unwrap() - 3.0).abs() < 1e-12);
+        // along the reference the force is right
+        assert!(c.force_steady_error_n.unwrap().abs() < 1e-12);
+        // one force axis (z): the reference direction's figures
+        let (c, _) = figures(&write(Some("[[0,0,0],[0,0,0],[0,0,1]]")));
+        assert!(c.force_max_error_n.unwrap().abs() < 1e-12);
+        // without the key: along the reference only
+        let (c, _) = figures(&write(None));
+        assert!(c.force_max_error_n.unwrap().abs() < 1e-12);
+        // a malformed key is ignored and said
+        let (c, notes) = figures(&write(Some("[1, 2]")));
+        assert!(c.force_max_error_n.unwrap().abs() < 1e-12);
+        assert!(
+            notes.iter().any(|n| n.contains("force_directions")),
+            "{notes:?}"
+        );
     }
 }

@@ -438,7 +438,10 @@ mod tests {
         for _ in 0..200 {
             a.admittance_step(0.1, &f_ext);
             let e = energy(&a);
-            assert!(e <= prev * (1.0 + 1e-12) + 1e-20, "energy rose: {prev} → {e}");
+            assert!(
+                e <= prev * (1.0 + 1e-12) + 1e-20,
+                "energy rose: {prev} → {e}"
+            );
             prev = e;
         }
         assert!((a.offset() - want).norm() < 1e-12, "{}", a.offset());

@@ -157,6 +157,16 @@ impl ControllerConfig {
         }
     }
 
+    /// The world-axes projection on the force-controlled translational
+    /// directions of a law with a selection (`hybrid_force`, see
+    /// [`HybridLawConfig::force_directions`]); `None` for the others.
+    pub fn force_directions(&self) -> Option<nalgebra::Matrix3<f64>> {
+        match self {
+            Self::HybridForce(c) => c.force_directions(),
+            _ => None,
+        }
+    }
+
     /// The `law` tag, as [`Controller::name`] will report it.
     pub fn law(&self) -> &'static str {
         match self {
@@ -428,5 +438,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("unknown variant `magic`"), "{e}");
+    }
+
+    /// `Ω_f` of the hybrid law's selection in world axes: the wiping task
+    /// (frame turned by π about x, z force-controlled) presses along world
+    /// z; a planar x selection turned by 90° about z is world y.
+    #[test]
+    fn the_force_directions_of_a_selection_are_world_axes() {
+        let p = |text: &str| {
+            toml::from_str::<ControllerConfig>(text)
+                .unwrap()
+                .force_directions()
+                .unwrap()
+        };
+        let wipe = p(
+            "law = \"hybrid_force\"\nkp = 1.0\ntask_frame = [3.141592653589793, 0.0, 0.0]\n\
+                      selection = [0, 0, 1, 0, 0, 0]\nforce = 10.0\n",
+        );
+        let want = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.0, 0.0, 1.0));
+        assert!((wipe - want).amax() < 1e-12, "{wipe}");
+        let planar = p(
+            "law = \"hybrid_force\"\nkp = 1.0\ntask_frame = [0.0, 0.0, 1.5707963267948966]\n\
+                        selection = [1, 0]\nforce = 10.0\n",
+        );
+        let want = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.0, 1.0, 0.0));
+        assert!((planar - want).amax() < 1e-12, "{planar}");
+        let cfg: ControllerConfig = toml::from_str("law = \"opspace\"\nkp = 1.0\n").unwrap();
+        assert!(cfg.force_directions().is_none());
     }
 }

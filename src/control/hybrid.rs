@@ -201,6 +201,24 @@ pub struct HybridLawConfig {
 }
 
 impl HybridLawConfig {
+    /// The world-axes projection on the force-controlled translational
+    /// directions, the upper-left block of `Ω_f = R S Rᵀ` (module docs):
+    /// what the force error of a run is measured along
+    /// (`analysis::contact`). `None` for a task frame or selection the law
+    /// refuses.
+    pub fn force_directions(&self) -> Option<Matrix3<f64>> {
+        let rpy = self.task_frame.unwrap_or([0.0; 3]);
+        if rpy.iter().any(|v| !v.is_finite()) || self.selection.len() < 2 {
+            return None;
+        }
+        let rt = *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix();
+        let mut sel = Matrix3::zeros();
+        for (i, &v) in self.selection.iter().take(3).enumerate() {
+            sel[(i, i)] = v;
+        }
+        Some(rt * sel * rt.transpose())
+    }
+
     fn task(&self) -> TaskLawConfig {
         TaskLawConfig {
             kp: self.kp.clone(),

@@ -262,6 +262,14 @@ fn contact_metadata<W: std::io::Write + std::io::Seek>(
             .collect();
         run.insert("contact_frames".into(), names.join(","));
         run.insert("tool_planes".into(), tool_planes(exp));
+        if let Some(p) = exp.controller.force_directions() {
+            // row-major 3×3, world axes
+            let rows: Vec<[f64; 3]> = (0..3).map(|r| [p[(r, 0)], p[(r, 1)], p[(r, 2)]]).collect();
+            run.insert(
+                "force_directions".into(),
+                serde_json::json!(rows).to_string(),
+            );
+        }
     }
     if let Some(f) = exp.sensor_frame {
         run.insert("sensor_frame".into(), frames[f].name.clone());
