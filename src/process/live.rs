@@ -59,6 +59,8 @@ fn has_twin(topic: &str) -> bool {
         TOPIC_ROBOT_DESCRIPTION,
         crate::log::ros::TOPIC_EVENTS,
         crate::log::ros::TOPIC_HISTOGRAMS,
+        crate::log::markers::TOPIC_SCENE_MARKERS,
+        crate::log::tracking::TOPIC_EFFORT_LIMITS,
     ]
     .contains(&topic)
 }

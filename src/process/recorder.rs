@@ -14,6 +14,8 @@
 //! silent), then finalizes the file. [`record_lockstep_in_process`] writes
 //! the same log from an in-process lockstep run (tests, benchmarks).
 
+mod view;
+
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -119,6 +121,9 @@ pub struct RecorderStats {
     pub attached: bool,
     /// The live view's counts (`--live`); its drops are not the log's.
     pub live: Option<super::live::LiveStats>,
+    /// Commands whose state never reached the recorder: no
+    /// `/controller/tracking_error` for them (`log::tracking`).
+    pub tracking_unmatched: u64,
 }
 
 impl RecorderStats {
@@ -224,6 +229,10 @@ pub struct Recorder {
     cpu0: f64,
     /// The robot description and `/tf` (`log::scene`).
     scene: SceneTrack,
+    /// Tracking error, Cartesian error, effort limits (`log::tracking`).
+    tracking: crate::log::tracking::TrackingLog,
+    /// `/scene/markers` (`log::markers`).
+    markers: crate::log::markers::SceneMarkers,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -349,6 +358,7 @@ impl Recorder {
         let estimates = super::estimates::EstimateLog::create(exp, estimate, &mut log)?;
         let scene = SceneTrack::new(&model, exp.rate_hz, exp.period_ns);
         scene.write_description(&mut log, t0)?;
+        let (tracking, markers) = view::topics(exp, &model, &mut log)?;
         log.flush()?;
         let data = Data::new(&model);
         Ok(Self {
@@ -379,6 +389,8 @@ impl Recorder {
             started: Instant::now(),
             cpu0: crate::rt::clock::process_cpu_s(),
             scene,
+            tracking,
+            markers,
         })
     }
 
@@ -452,6 +464,7 @@ impl Recorder {
             let (data, log) = (&self.data, &mut self.log);
             self.scene.state(data, seq, last, rec.state.t_pub_ns, log)?;
         }
+        self.view_state(rec, ee.map(|(p, _)| p))?;
         if rec.state.is_final() {
             self.stats.complete = true;
             self.event(seq, "plant", EventKind::End, format!("final state {seq}"))?;
@@ -548,6 +561,7 @@ impl Recorder {
             )?;
         }
         self.log.write_controller(rec)?;
+        self.view_command(rec)?;
         Ok(())
     }
 
@@ -694,6 +708,7 @@ impl Recorder {
         self.stats.estimate = self.estimate_seq.stats;
         self.stats.wall_s = self.started.elapsed().as_secs_f64();
         self.stats.cpu_s = crate::rt::clock::process_cpu_s() - self.cpu0;
+        self.stats.tracking_unmatched = self.tracking.unmatched();
         let tick = self.last_tick;
         if !self.stats.complete {
             let why = if self.stats.interrupted {
