@@ -24,6 +24,23 @@
 //!   viewer only and counts it in [`LiveStats::queue_dropped`]), and the
 //!   SDK's per-client queues drop a stalled client's oldest messages.
 //!   Without a connected client nothing is copied.
+//!
+//! **What the live-view drop count counts.** [`LiveStats::queue_dropped`]
+//! (`live-view drops` in the run's summary) is every message the recorder
+//! could not hand to the viewer thread because [`LIVE_QUEUE`] was full. It
+//! does **not** count what the SDK drops after that: the `foxglove` crate
+//! (0.30) queues up to [`CLIENT_BACKLOG`] messages per client and, when a
+//! client's queue is full, discards its oldest messages (`send_lossy` in
+//! `websocket/connected_client`), reporting that only as a rate-limited
+//! `tracing` log line ("outbox for client … full", at most once per 30 s,
+//! without a count); `Sink::log` drops the result, and neither
+//! [`ServerListener`] nor `WebSocketServerHandle` has a callback or a
+//! counter for it. So per-client drops are invisible to us; a client can
+//! detect them itself (the message's log time jumps: every full-rate
+//! channel has one message per plant tick). A client whose *control* queue
+//! (advertisements, status) fills up is disconnected by the SDK: that shows
+//! as [`LiveStats::disconnections`]. Messages written while no client is
+//! connected are not copied at all ([`LiveStats::no_client`]; not drops).
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -65,6 +82,20 @@ fn has_twin(topic: &str) -> bool {
     .contains(&topic)
 }
 
+/// The decimated twin of `topic`, if it has one.
+fn twin_topic(topic: &str) -> Option<String> {
+    has_twin(topic).then(|| format!("{DECIMATED_PREFIX}{topic}"))
+}
+
+/// Every topic the live view serves for a log with `channels`: each
+/// channel's own and its decimated twin.
+pub fn served_topics(channels: &[ChannelInfo]) -> Vec<String> {
+    channels
+        .iter()
+        .flat_map(|c| std::iter::once(c.topic.clone()).chain(twin_topic(&c.topic)))
+        .collect()
+}
+
 /// The live view could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
@@ -101,6 +132,9 @@ pub struct LiveStats {
     pub no_client: u64,
     /// Clients that connected.
     pub connections: u64,
+    /// Clients that went away (closed, or dropped by the SDK because its
+    /// control queue was full).
+    pub disconnections: u64,
 }
 
 #[derive(Debug, Default)]
@@ -110,6 +144,7 @@ struct Counters {
     queue_dropped: AtomicU64,
     no_client: AtomicU64,
     connections: AtomicU64,
+    disconnections: AtomicU64,
     clients: AtomicUsize,
 }
 
@@ -171,6 +206,7 @@ impl ServerListener for Listener {
         self.counters.clients.fetch_add(1, Ordering::Relaxed);
     }
     fn on_client_disconnect(&self) {
+        self.counters.disconnections.fetch_add(1, Ordering::Relaxed);
         self.counters.clients.fetch_sub(1, Ordering::Relaxed);
     }
 }
@@ -253,11 +289,9 @@ impl LiveView {
         let mut served = BTreeMap::new();
         for info in channels {
             let raw = channel(&ctx, &info.topic, info)?;
-            let twin = if has_twin(&info.topic) {
-                let topic = format!("{DECIMATED_PREFIX}{}", info.topic);
-                Some((channel(&ctx, &topic, info)?, None))
-            } else {
-                None
+            let twin = match twin_topic(&info.topic) {
+                Some(topic) => Some((channel(&ctx, &topic, info)?, None)),
+                None => None,
             };
             served.insert(info.id, Served { raw, twin });
         }
@@ -336,6 +370,7 @@ impl LiveView {
             queue_dropped: c.queue_dropped.load(Ordering::Relaxed),
             no_client: c.no_client.load(Ordering::Relaxed),
             connections: c.connections.load(Ordering::Relaxed),
+            disconnections: c.disconnections.load(Ordering::Relaxed),
         }
     }
 
@@ -443,5 +478,12 @@ mod tests {
         assert!(!has_twin(TOPIC_TF));
         assert!(!has_twin(TOPIC_ROBOT_DESCRIPTION));
         assert!(!has_twin("/events"));
+        assert!(!has_twin(crate::log::markers::TOPIC_SCENE_MARKERS));
+        assert!(!has_twin(crate::log::tracking::TOPIC_EFFORT_LIMITS));
+        assert!(has_twin(crate::log::tracking::TOPIC_TRACKING_ERROR));
+        assert_eq!(
+            twin_topic("/controller/tracking_error").as_deref(),
+            Some("/decimated/controller/tracking_error")
+        );
     }
 }
