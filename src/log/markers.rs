@@ -7,7 +7,7 @@
 //!
 //! | ns | type | what |
 //! |---|---|---|
-//! | `target` | SPHERE | the Cartesian target `x_d` of the latest command (Cartesian references only) |
+//! | `target` | SPHERE | the Cartesian target `x_d` of the latest command the recorder has (Cartesian references only; DELETE until the first one) |
 //! | `ee_path` | LINE_STRIP | the end effector's recent path, the last [`PATH_POINTS`] positions at the marker rate |
 //! | `contact_plane` | CUBE | each `[[environment.plane]]` as a thin square slab through its point, normal along z (red while in contact, grey else) |
 //! | `contact_normal` | ARROW | each plane's outward normal from its point |
@@ -49,6 +49,12 @@ pub mod marker_type {
     pub const CUBE: i32 = 1;
     pub const SPHERE: i32 = 2;
     pub const LINE_STRIP: i32 = 4;
+}
+
+/// `visualization_msgs/msg/Marker` actions used here.
+pub mod action {
+    pub const ADD: i32 = 0;
+    pub const DELETE: i32 = 2;
 }
 
 /// `std_msgs/ColorRGBA`.
@@ -303,6 +309,8 @@ impl SceneMarkers {
             let mut m = base("target", 0, marker_type::SPHERE);
             m.scale = Vector3::from_array([TARGET_DIAMETER; 3]);
             m.color = color(0.84, 0.15, 0.16, 0.9);
+            // Nothing to show before the first command.
+            m.action = action::DELETE;
             markers.push(m);
             markers.len() - 1
         });
@@ -359,6 +367,7 @@ impl SceneMarkers {
     /// The latest command's Cartesian target (shown from the next message).
     pub fn target(&mut self, x_d: [f64; 3]) {
         if let Some(i) = self.target {
+            self.msg.markers[i].action = action::ADD;
             self.msg.markers[i].pose.position = Point {
                 x: x_d[0],
                 y: x_d[1],
