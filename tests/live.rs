@@ -10,8 +10,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
+use torqueloop::log::markers::{MarkerArray, TOPIC_SCENE_MARKERS};
 use torqueloop::log::ros::{self, JointState};
 use torqueloop::log::scene::{RosString, TOPIC_ROBOT_DESCRIPTION, TOPIC_TF, TfMessage};
+use torqueloop::log::tracking::TOPIC_TRACKING_ERROR;
 
 const RATE_HZ: f64 = 1000.0;
 const DURATION_S: f64 = 3.0;
@@ -146,6 +148,8 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
         TOPIC_TF,
         TOPIC_ROBOT_DESCRIPTION,
         "/decimated/joint_states",
+        TOPIC_TRACKING_ERROR,
+        TOPIC_SCENE_MARKERS,
     ];
     let client = start_client(port, &topics, &rx, &[]);
     let f = finish(run, &dir.join("json"));
@@ -176,12 +180,27 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
     let mut positions = BTreeMap::<u64, Vec<f64>>::new();
     let mut tfs = BTreeMap::<u64, TfMessage>::new();
     let mut urdf = None;
+    let mut references = BTreeMap::<u64, Vec<f64>>::new();
+    let mut errors = BTreeMap::<u64, Vec<f64>>::new();
+    let mut markers = BTreeMap::<u64, MarkerArray>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         match m.channel.topic.as_str() {
             ros::TOPIC_JOINT_STATES => {
                 let js: JointState = ros::decode(&m.data).unwrap();
                 positions.insert(js.header.stamp.to_ns(), js.position);
+            }
+            ros::TOPIC_REFERENCE_JOINT_STATES => {
+                let js: JointState = ros::decode(&m.data).unwrap();
+                references.insert(js.header.stamp.to_ns(), js.position);
+            }
+            TOPIC_TRACKING_ERROR => {
+                let js: JointState = ros::decode(&m.data).unwrap();
+                errors.insert(js.header.stamp.to_ns(), js.position);
+            }
+            TOPIC_SCENE_MARKERS => {
+                let a: MarkerArray = ros::decode(&m.data).unwrap();
+                markers.insert(a.markers[0].header.stamp.to_ns(), a);
             }
             TOPIC_TF => {
                 let tf: TfMessage = ros::decode(&m.data).unwrap();
@@ -229,6 +248,40 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
                 }
             }
             TOPIC_ROBOT_DESCRIPTION => assert_eq!(r["is_urdf"], true),
+            TOPIC_TRACKING_ERROR => {
+                let stamp = r["stamp_ns"].as_u64().unwrap();
+                let got: Vec<f64> = r["position_bits"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| f64::from_bits(v.as_u64().unwrap()))
+                    .collect();
+                assert_eq!(errors.get(&stamp), Some(&got), "{topic} at {stamp} ns");
+                // q_d − q of the same state (the log's own topics).
+                let (q, q_d) = (&positions[&stamp], &references[&stamp]);
+                let want: Vec<f64> = q_d.iter().zip(q).map(|(d, q)| d - q).collect();
+                assert_eq!(got, want, "q_d − q at {stamp} ns");
+            }
+            TOPIC_SCENE_MARKERS => {
+                let stamp = r["stamp_ns"].as_u64().unwrap();
+                let want = markers
+                    .get(&stamp)
+                    .unwrap_or_else(|| panic!("no markers at {stamp} in the log"));
+                let got = r["markers"].as_array().unwrap();
+                assert_eq!(got.len(), want.markers.len());
+                for (g, w) in got.iter().zip(&want.markers) {
+                    assert_eq!(g[0], w.ns.as_str());
+                    assert_eq!(g[2], w.r#type);
+                    assert_eq!(g[3], w.action);
+                    assert_eq!(g[4], w.points.len());
+                }
+                let path = want.markers.iter().find(|m| m.ns == "ee_path").unwrap();
+                let p = path.points.last().unwrap();
+                let bits = &r["last_point_bits"][0];
+                for (i, v) in [p.x, p.y, p.z].into_iter().enumerate() {
+                    assert_eq!(bits[i].as_u64(), Some(v.to_bits()), "{r}");
+                }
+            }
             _ => {}
         }
     }
@@ -238,6 +291,12 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
     assert!(count(TOPIC_TF) >= 50, "{n:?}");
     assert!((count(TOPIC_TF) as f64) <= 60.0 * DURATION_S + 2.0, "{n:?}");
     assert_eq!(count(TOPIC_ROBOT_DESCRIPTION), 1, "{n:?}");
+    assert!(count(TOPIC_TRACKING_ERROR) >= 1000, "{n:?}");
+    assert!(count(TOPIC_SCENE_MARKERS) >= 50, "{n:?}");
+    assert!(
+        (count(TOPIC_SCENE_MARKERS) as f64) <= 60.0 * DURATION_S + 2.0,
+        "{n:?}"
+    );
     // The decimated twin: ≥ 1/60 s of plant time between messages.
     assert!(decimated_stamps.len() >= 50, "{n:?}");
     for w in decimated_stamps.windows(2) {

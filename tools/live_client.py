@@ -12,7 +12,9 @@ JSON line per received message:
 
 JSON lines: {"topic", "log_time", "stamp_ns", ...} with `position` for
 sensor_msgs/msg/JointState (and `position_bits`, their IEEE 754 bits) and `transforms` [[parent, child, x, y, z, qx,
-qy, qz, qw], ...] for tf2_msgs/msg/TFMessage; the last line is
+qy, qz, qw], ...] for tf2_msgs/msg/TFMessage, `markers` [[ns, id, type, action,
+points, x, y, z], ...] (and `last_point_bits`) for
+visualization_msgs/msg/MarkerArray; the last line is
 {"summary": {...}} with the advertised topics and the counts.
 
 It connects (retrying up to --connect-timeout s), subscribes to the given
@@ -84,6 +86,19 @@ def row(topic, schema, log_time, msg):
                 t.transform.rotation.w,
             ]
             for t in ts
+        ]
+    elif schema == "visualization_msgs/msg/MarkerArray":
+        ms = msg.markers
+        out["stamp_ns"] = stamp_ns(ms[0]) if ms else None
+        out["markers"] = [
+            [m.ns, m.id, m.type, m.action, len(m.points), m.pose.position.x, m.pose.position.y, m.pose.position.z]
+            for m in ms
+        ]
+        # The newest point of each line strip, as IEEE 754 bits.
+        out["last_point_bits"] = [
+            [struct.unpack("<Q", struct.pack("<d", v))[0] for v in (m.points[-1].x, m.points[-1].y, m.points[-1].z)]
+            for m in ms
+            if m.points
         ]
     elif schema == "std_msgs/msg/String":
         out["data_len"] = len(msg.data)
