@@ -13,7 +13,10 @@ and re-runs itself there, so it needs only Python 3 on the machine.
 Prints, per topic: message count, schema, first/last log time [s], and the
 decoded first message's fields; then the metadata record names. Files
 without a summary (a killed recorder) are read up to the last readable
-record. Exit code 1 if no message could be decoded.
+record. Exit code 1 if no message could be decoded, or if a topic named
+with `--require TOPIC` (repeatable) has no decoded message:
+
+    tools/mcap_counts.py run.mcap --require /scene/markers --require /tf
 """
 
 import argparse
@@ -43,6 +46,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", help="an MCAP file written by torqueloop")
     ap.add_argument("--no-venv", action="store_true", help="use the current interpreter's packages")
+    ap.add_argument("--require", action="append", default=[], metavar="TOPIC",
+                    help="fail unless messages of TOPIC decode (repeatable)")
     args = ap.parse_args()
     if not os.path.isfile(args.log):
         print(f"{args.log}: no such file", file=sys.stderr)
@@ -91,6 +96,11 @@ def main():
                 print("metadata:", ", ".join(names) if names else "(none)")
             except Exception as e:
                 print(f"metadata: unreadable summary ({e})")
+    missing = [t for t in args.require if counts.get(t, 0) == 0]
+    if missing:
+        why = f" (reading stopped: {truncated})" if truncated else ""
+        print(f"error: no decoded message on {', '.join(missing)}{why}", file=sys.stderr)
+        return 1
     return 0 if decoded else 1
 
 

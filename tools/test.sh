@@ -21,6 +21,15 @@ if command -v python3 >/dev/null; then
         --clock lockstep --duration 0.5 --out "$log" >/dev/null
     python3 tools/mcap_counts.py "$log"
     rm -rf "$(dirname "$log")"
+    # The panels' topics (a Cartesian reference with a contact plane) decode
+    # with the same readers.
+    log="$(mktemp -d)/python-view.mcap"
+    cargo run --locked --quiet -- run configs/panda_impedance_wall.toml \
+        --clock lockstep --duration 0.5 --out "$log" >/dev/null
+    python3 tools/mcap_counts.py "$log" --require /controller/tracking_error \
+        --require /reference/ee_error --require /robot/effort_limits \
+        --require /scene/markers --require /tf --require /robot_description
+    rm -rf "$(dirname "$log")"
 else
     echo "python3 not found: skipping the Python MCAP reader check"
 fi
