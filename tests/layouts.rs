@@ -26,11 +26,11 @@ fn references(layout: &serde_json::Value) -> Vec<(String, String)> {
                     if k == "publish" {
                         continue;
                     }
-                    if k == "topics" {
-                        if let serde_json::Value::Object(t) = v {
-                            for name in t.keys() {
-                                out.push((name.clone(), name.clone()));
-                            }
+                    if k == "topics"
+                        && let serde_json::Value::Object(t) = v
+                    {
+                        for name in t.keys() {
+                            out.push((name.clone(), name.clone()));
                         }
                     }
                     walk(v, k, out);
