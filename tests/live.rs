@@ -213,6 +213,11 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
         }
     }
     assert!(urdf.is_some_and(|u| u.contains("<robot")));
+    // Realtime arrival order (two streams, in batches): every command found
+    // the state it answers.
+    assert_eq!(f.recorder["tracking_unmatched"], 0, "{}", f.recorder);
+    assert_eq!(errors.len(), references.len());
+    assert!(errors.keys().eq(references.keys()));
     let mut n = BTreeMap::<String, u64>::new();
     let mut decimated_stamps = Vec::new();
     for r in &rows {
