@@ -202,51 +202,38 @@ pub struct PlaneShape {
     pub normal: [f64; 3],
 }
 
-/// The rotation (x, y, z, w) taking the z axis to the unit vector `n`.
-fn z_to(n: [f64; 3]) -> Quaternion {
-    let (x, y, z) = (n[0], n[1], n[2]);
-    // q = (z × n, 1 + z·n) normalised; for n = −z any axis ⟂ z.
-    let w = 1.0 + z;
-    if w < 1e-12 {
-        return Quaternion {
-            x: 1.0,
-            y: 0.0,
-            z: 0.0,
-            w: 0.0,
-        };
-    }
-    let (qx, qy, qz) = (-y, x, 0.0);
-    let norm = (qx * qx + qy * qy + qz * qz + w * w).sqrt();
+/// The rotation (x, y, z, w) taking the unit vector `from` to the unit
+/// vector `n` (nalgebra's shortest-arc `rotation_between`); for `n = −from`
+/// a half turn about `flip`, an axis ⟂ `from`.
+fn rotation_to(
+    from: nalgebra::Vector3<f64>,
+    flip: nalgebra::Vector3<f64>,
+    n: [f64; 3],
+) -> Quaternion {
+    let n = nalgebra::Vector3::from(n);
+    let q = nalgebra::UnitQuaternion::rotation_between(&from, &n).unwrap_or_else(|| {
+        nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(flip),
+            std::f64::consts::PI,
+        )
+    });
     Quaternion {
-        x: qx / norm,
-        y: qy / norm,
-        z: qz / norm,
-        w: w / norm,
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
     }
 }
 
-/// The rotation (x, y, z, w) taking the x axis to the unit vector `n`
-/// (an ARROW marker points along its x axis).
+/// The rotation taking the z axis (a CUBE slab's thin axis) to `n`.
+fn z_to(n: [f64; 3]) -> Quaternion {
+    rotation_to(nalgebra::Vector3::z(), nalgebra::Vector3::x(), n)
+}
+
+/// The rotation taking the x axis to `n` (an ARROW marker points along
+/// its x axis).
 fn x_to(n: [f64; 3]) -> Quaternion {
-    let (x, y, z) = (n[0], n[1], n[2]);
-    // q = (x̂ × n, 1 + x̂·n) normalised; for n = −x̂ a half turn about z.
-    let w = 1.0 + x;
-    if w < 1e-12 {
-        return Quaternion {
-            x: 0.0,
-            y: 0.0,
-            z: 1.0,
-            w: 0.0,
-        };
-    }
-    let (qx, qy, qz) = (0.0, -z, y);
-    let norm = (qx * qx + qy * qy + qz * qz + w * w).sqrt();
-    Quaternion {
-        x: qx / norm,
-        y: qy / norm,
-        z: qz / norm,
-        w: w / norm,
-    }
+    rotation_to(nalgebra::Vector3::x(), nalgebra::Vector3::z(), n)
 }
 
 fn color(r: f32, g: f32, b: f32, a: f32) -> ColorRgba {
