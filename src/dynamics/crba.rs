@@ -9,18 +9,20 @@ use super::kinematics::world_kinematics;
 use super::{Data, JointCache};
 use crate::model::Model;
 
-/// Mass matrix `M(q)` (full, symmetric) into `data.mass_matrix`; also
-/// leaves the joint placements `li_m_i` at `q`.
+/// Mass matrix `M(q)` (full, symmetric) into `data.mass_matrix`.
 ///
 /// Featherstone Table 6.2 in local joint frames, as Pinocchio's `crba`
 /// (`Convention::LOCAL`): composite inertias `Iᶜᵢ` in origin form in each
-/// joint's frame, `Iᶜ_λ += X* Iᶜᵢ X⁻¹` ([`Se3::act_inertia`]), and each
-/// column walked to the root as a force `F = Iᶜᵢ Sᵢ`, `F ← X* F`,
-/// `M_ji = Sⱼᵀ F`. For revolute joints about a coordinate axis (the usual
-/// URDF and DH case) `Iᶜ S` is a column of the inertia and `Sᵀ F` one
-/// component ([`super::JointCache::inertia_s`], [`super::JointCache::s_dot`]).
+/// joint's frame, `Iᶜ_λ += X* Iᶜᵢ X⁻¹`, and each column walked to the root
+/// as a force `F = Iᶜᵢ Sᵢ`, `F ← X* F`, `M_ji = Sⱼᵀ F`. The frames are the
+/// axis-aligned joint frames of [`super::axis_frames`]: for revolute
+/// joints about a coordinate axis behind a signed-permutation placement
+/// (every joint of the shipped robots) `X` is a rotation about a coordinate
+/// axis and a translation ([`FrameX::act_force`], [`FrameX::act_inertia`]),
+/// `Iᶜ S` a column of the inertia and `Sᵀ F` one component.
 ///
-/// [`Se3::act_inertia`]: super::spatial::Se3::act_inertia
+/// [`FrameX::act_force`]: super::axis_frames::FrameX::act_force
+/// [`FrameX::act_inertia`]: super::axis_frames::FrameX::act_inertia
 pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64> {
     super::debug_check_data(model, data);
     let n = model.dof();
@@ -30,31 +32,66 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64
         "q has {} entries, the model has {n} joints",
         q.len()
     );
-    for (li, (jc, &qi)) in data.li_m_i.iter_mut().zip(data.joints.iter().zip(q)) {
-        *li = jc.transform(qi);
+    for (x, (fj, &qi)) in data.frame_x.iter_mut().zip(data.frame_joints.iter().zip(q)) {
+        *x = fj.at(qi);
     }
-    data.ycrb.copy_from_slice(&data.inertias);
+    data.ycrb.copy_from_slice(&data.frame_inertias);
+    if is_chain(&data.joints) {
+        crba_chain(data);
+        return &data.mass_matrix;
+    }
     // Entries between joints on different branches stay structurally zero.
     data.mass_matrix.fill(0.0);
     for i in (0..n).rev() {
-        let jc = &data.joints[i];
+        let fj = &data.frame_joints[i];
         let y = data.ycrb[i];
-        let mut f = jc.inertia_s(&y);
-        data.mass_matrix[(i, i)] = jc.s_dot(&f);
+        let mut f = fj.inertia_s(&y);
+        data.mass_matrix[(i, i)] = fj.s_dot(&f);
         let mut j = i;
         while let Some(p) = data.joints[j].parent {
-            f = data.li_m_i[j].act_force(&f);
+            f = data.frame_x[j].act_force(&f);
             j = p;
-            let mji = data.joints[j].s_dot(&f);
+            let mji = data.frame_joints[j].s_dot(&f);
             data.mass_matrix[(j, i)] = mji;
             data.mass_matrix[(i, j)] = mji;
         }
         if let Some(p) = data.joints[i].parent {
-            let moved = data.li_m_i[i].act_inertia(&y);
+            let moved = data.frame_x[i].act_inertia(&y);
             data.ycrb[p].add_assign(&moved);
         }
     }
     &data.mass_matrix
+}
+
+/// [`crba`] for a serial chain (the ancestors of `i` are `0..i`): every
+/// entry of `M` is written, so nothing is zeroed first, and the last step
+/// of each column forms only the base joint's component
+/// ([`FrameX::act_force_s_dot`]).
+///
+/// [`FrameX::act_force_s_dot`]: super::axis_frames::FrameX::act_force_s_dot
+fn crba_chain(data: &mut Data) {
+    let n = data.joints.len();
+    let (fx, fjs, ycrb) = (&data.frame_x, &data.frame_joints, &mut data.ycrb);
+    let mm = data.mass_matrix.as_mut_slice();
+    for i in (0..n).rev() {
+        let y = ycrb[i];
+        let mut f = fjs[i].inertia_s(&y);
+        mm[i + i * n] = fjs[i].s_dot(&f);
+        for j in (0..i).rev() {
+            let mji = if j == 0 {
+                fx[1].act_force_s_dot(&f, &fjs[0])
+            } else {
+                f = fx[j + 1].act_force(&f);
+                fjs[j].s_dot(&f)
+            };
+            mm[j + i * n] = mji;
+            mm[i + j * n] = mji;
+        }
+        if i > 0 {
+            let moved = fx[i].act_inertia(&y);
+            ycrb[i - 1].add_assign(&moved);
+        }
+    }
 }
 
 /// The mass matrix in world coordinates (Pinocchio's `crba` with
@@ -244,5 +281,92 @@ mod tests {
         let mut x = b.clone();
         solve_mass_matrix(&d, x.column_mut(0));
         assert!((&mm * x - b).norm() < 1e-12);
+    }
+
+    /// A branched tree mixing every case of the axis-aligned frames:
+    /// signed-permutation placements, a placement with a rotation about the
+    /// joint's own axis (`θ₀ = 0.7`), general placements and axes, a
+    /// prismatic joint, and axis-aligned joints behind general ones.
+    fn mixed_tree() -> Model {
+        use crate::model::{Body, Joint, JointKind, JointLimits, ModelBuilder};
+        use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+        use std::f64::consts::{FRAC_PI_2, PI};
+        let mut b = ModelBuilder::new("test", "mixed");
+        #[rustfmt::skip]
+        let specs: [(Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]); 8] = [
+            (None, JointKind::Revolute, [0.0, 0.0, 1.0], [0.0, 0.0, 0.3], [FRAC_PI_2, 0.0, 0.0]),
+            (Some(0), JointKind::Revolute, [0.0, 1.0, 0.0], [0.1, -0.2, 0.05], [0.0, 0.7, FRAC_PI_2]),
+            (Some(1), JointKind::Revolute, [1.0, 0.0, 0.0], [0.0, 0.2, 0.1], [0.1, 0.2, 0.3]),
+            (Some(2), JointKind::Revolute, [0.0, 0.0, 1.0], [0.3, 0.0, 0.0], [-FRAC_PI_2, 0.0, PI]),
+            (Some(1), JointKind::Prismatic, [1.0, 0.0, 0.0], [0.0, 0.1, 0.2], [FRAC_PI_2, 0.0, 0.0]),
+            (Some(4), JointKind::Revolute, [1.0, 0.0, 0.0], [0.2, 0.0, 0.1], [0.0, FRAC_PI_2, 0.0]),
+            (Some(5), JointKind::Revolute, [0.0, 0.0, -1.0], [0.0, 0.1, 0.0], [0.0, 0.0, -FRAC_PI_2]),
+            (Some(6), JointKind::Revolute, [0.0, 1.0, 0.0], [0.05, 0.0, 0.1], [FRAC_PI_2, FRAC_PI_2, 0.0]),
+        ];
+        for (k, (parent, kind, axis, xyz, rpy)) in specs.into_iter().enumerate() {
+            let m = 1.0 + k as f64 * 0.2;
+            b.add_joint(
+                Joint {
+                    name: format!("j{k}"),
+                    kind,
+                    parent,
+                    placement: Isometry3::from_parts(
+                        Translation3::new(xyz[0], xyz[1], xyz[2]),
+                        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+                    ),
+                    axis: Vector3::from(axis),
+                    limits: JointLimits::default(),
+                    friction: Default::default(),
+                },
+                Body {
+                    mass: m,
+                    com: Vector3::new(0.04 * k as f64, -0.03, 0.1),
+                    inertia_com: Matrix3::new(
+                        0.02, 0.001, 0.003, 0.001, 0.03, 0.002, 0.003, 0.002, 0.025,
+                    ) * m,
+                },
+            );
+        }
+        b.build().expect("valid test model")
+    }
+
+    #[test]
+    fn crba_in_axis_aligned_frames_matches_rnea_and_world_crba() {
+        use crate::dynamics::axis_frames::FrameJoint;
+        let m = mixed_tree();
+        let mut d = Data::new(&m);
+        let fast: Vec<bool> = d
+            .frame_joints
+            .iter()
+            .map(|j| matches!(j, FrameJoint::Revolute { .. }))
+            .collect();
+        assert_eq!(
+            fast,
+            [true, true, false, true, false, true, false, true],
+            "{:?}",
+            d.frame_joints
+        );
+        if let FrameJoint::Revolute { offset, .. } = d.frame_joints[1] {
+            assert!((offset - 0.7).abs() < 1e-15, "{offset}");
+        }
+        let n = m.dof();
+        let qd = vec![0.0; n];
+        for t in 0..5 {
+            let q: Vec<f64> = (0..n)
+                .map(|i| (1.3 * (t * n + i) as f64).sin() * 2.0)
+                .collect();
+            let mm = crba(&m, &mut d, &q).clone();
+            let g = rnea(&m, &mut d, &q, &qd, &vec![0.0; n]).clone();
+            for k in 0..n {
+                let mut e = vec![0.0; n];
+                e[k] = 1.0;
+                let col = rnea(&m, &mut d, &q, &qd, &e) - &g;
+                assert!((col - mm.column(k)).amax() < 1e-12, "column {k}");
+            }
+            crba_world(&m, &mut d, &q);
+            assert!((&d.mass_matrix - &mm).amax() < 1e-12);
+            // joints 3 and 5 are on different branches
+            assert_eq!(mm[(3, 5)], 0.0);
+        }
     }
 }

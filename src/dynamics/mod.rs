@@ -16,6 +16,7 @@
 //! linear rows first.
 
 pub mod aba;
+pub mod axis_frames;
 pub mod crba;
 pub mod friction;
 pub mod identification;
@@ -29,6 +30,7 @@ pub mod spatial;
 use nalgebra::{DMatrix, DVector, Matrix6, Vector3, Vector6};
 
 use crate::model::{JointKind, Model};
+use axis_frames::{FrameJoint, FrameX};
 use spatial::{Force, Motion, Se3, SpatialInertia};
 
 pub use aba::aba;
@@ -73,7 +75,8 @@ pub struct Data {
     /// The bodies' inertias in origin form, joint frames, converted once
     /// ([`crba`]).
     pub inertias: Vec<SpatialInertia>,
-    /// Composite rigid-body inertias, origin form, joint frames ([`crba`]).
+    /// Composite rigid-body inertias, origin form, in the axis-aligned
+    /// joint frames of [`axis_frames`] ([`crba`]).
     pub ycrb: Vec<SpatialInertia>,
     /// Composite rigid-body inertias, origin form about the world origin,
     /// world axes (the world-frame CRBA of [`operational_space`] and
@@ -140,6 +143,15 @@ pub struct Data {
     pub tmp: DVector<f64>,
     pub tmp2: DVector<f64>,
     pub tmp3: DVector<f64>,
+    /// The joints in the axis-aligned frames of [`axis_frames`], converted
+    /// once ([`crba`]).
+    pub frame_joints: Vec<FrameJoint>,
+    /// The bodies' origin-form inertias in the axis-aligned joint frames,
+    /// converted once ([`crba`]).
+    pub frame_inertias: Vec<SpatialInertia>,
+    /// The joint transforms between axis-aligned frames at the current `q`
+    /// ([`crba`]).
+    pub frame_x: Vec<FrameX>,
     /// [`Model::dynamics_key`] of the model this workspace was built for
     /// ([`check_data`]).
     model_key: u64,
@@ -150,8 +162,13 @@ impl Data {
     pub fn new(model: &Model) -> Self {
         let n = model.dof();
         let nf = model.frames.len();
+        let joints: Vec<JointCache> = model.joints.iter().map(JointCache::of).collect();
+        let inertias: Vec<SpatialInertia> =
+            model.bodies.iter().map(SpatialInertia::from_body).collect();
+        let (frame_joints, frame_inertias) = axis_frames::axis_frames(&joints, &inertias);
+        let frame_x = frame_joints.iter().map(|j| j.at(0.0)).collect();
         Self {
-            joints: model.joints.iter().map(JointCache::of).collect(),
+            joints,
             frames: model
                 .frames
                 .iter()
@@ -163,8 +180,8 @@ impl Data {
             v: vec![Motion::ZERO; n],
             a: vec![Motion::ZERO; n],
             f: vec![Force::ZERO; n],
-            inertias: model.bodies.iter().map(SpatialInertia::from_body).collect(),
-            ycrb: model.bodies.iter().map(SpatialInertia::from_body).collect(),
+            ycrb: frame_inertias.clone(),
+            inertias,
             o_ycrb: model.bodies.iter().map(SpatialInertia::from_body).collect(),
             o_s: vec![Motion::ZERO; n],
             o_inertia: model.bodies.iter().map(SpatialInertia::from_body).collect(),
@@ -192,6 +209,9 @@ impl Data {
             tmp: DVector::zeros(n),
             tmp2: DVector::zeros(n),
             tmp3: DVector::zeros(n),
+            frame_joints,
+            frame_inertias,
+            frame_x,
             model_key: model.dynamics_key(),
         }
     }

@@ -333,35 +333,49 @@ impl Se3 {
     /// the symmetric parts computed once (about 80 products).
     #[inline(always)]
     pub fn act_inertia(&self, y: &SpatialInertia) -> SpatialInertia {
-        let m = y.mass;
-        let p = &self.trans;
         let hr = self.rot * y.h;
         let r = rotate_symmetric(&self.rot, &y.i_o);
-        let d = 2.0 * hr.dot(p) + m * p.norm_squared();
-        // h_r pᵀ + p h_rᵀ + m p pᵀ = w pᵀ + p wᵀ with w = h_r + m p / 2
-        let w = hr + p * (0.5 * m);
-        let (w, p) = ((w.x, w.y, w.z), (p.x, p.y, p.z));
-        let s11 = d - 2.0 * w.0 * p.0;
-        let s22 = d - 2.0 * w.1 * p.1;
-        let s33 = d - 2.0 * w.2 * p.2;
-        let s12 = -(w.0 * p.1 + p.0 * w.1);
-        let s13 = -(w.0 * p.2 + p.0 * w.2);
-        let s23 = -(w.1 * p.2 + p.1 * w.2);
-        SpatialInertia {
-            mass: m,
-            h: hr + self.trans * m,
-            i_o: Matrix3::new(
-                r.m11 + s11,
-                r.m12 + s12,
-                r.m13 + s13,
-                r.m12 + s12,
-                r.m22 + s22,
-                r.m23 + s23,
-                r.m13 + s13,
-                r.m23 + s23,
-                r.m33 + s33,
-            ),
-        }
+        shift_inertia(y.mass, &hr, &r, &self.trans)
+    }
+}
+
+/// The origin-form inertia `(m, h_r, I_r)`, already rotated into the parent
+/// axes, shifted to the parent origin `p` (parallel-axis theorem,
+/// Featherstone (2.63)): `h' = h_r + m p` and
+/// `I_o' = I_r + (2 h_r·p + m |p|²) 1 − (h_r pᵀ + p h_rᵀ + m p pᵀ)`
+/// (the expansion of `I_r − [h_r]×[p]× − [p]×[h_r]× − m [p]×²`), the
+/// symmetric parts computed once.
+#[inline(always)]
+pub fn shift_inertia(
+    m: f64,
+    hr: &Vector3<f64>,
+    r: &Matrix3<f64>,
+    p: &Vector3<f64>,
+) -> SpatialInertia {
+    let d = 2.0 * hr.dot(p) + m * p.norm_squared();
+    // h_r pᵀ + p h_rᵀ + m p pᵀ = w pᵀ + p wᵀ with w = h_r + m p / 2
+    let w = hr + p * (0.5 * m);
+    let (w, pp) = ((w.x, w.y, w.z), (p.x, p.y, p.z));
+    let s11 = d - 2.0 * w.0 * pp.0;
+    let s22 = d - 2.0 * w.1 * pp.1;
+    let s33 = d - 2.0 * w.2 * pp.2;
+    let s12 = -(w.0 * pp.1 + pp.0 * w.1);
+    let s13 = -(w.0 * pp.2 + pp.0 * w.2);
+    let s23 = -(w.1 * pp.2 + pp.1 * w.2);
+    SpatialInertia {
+        mass: m,
+        h: hr + p * m,
+        i_o: Matrix3::new(
+            r.m11 + s11,
+            r.m12 + s12,
+            r.m13 + s13,
+            r.m12 + s12,
+            r.m22 + s22,
+            r.m23 + s23,
+            r.m13 + s13,
+            r.m23 + s23,
+            r.m33 + s33,
+        ),
     }
 }
 
