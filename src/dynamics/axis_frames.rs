@@ -367,6 +367,8 @@ mod tests {
     use nalgebra::{Rotation3, UnitQuaternion};
 
     #[test]
+    // 1.57079632679 is the UR5 URDF's literal, not π/2.
+    #[allow(clippy::approx_constant)]
     fn placements_split_into_permutation_and_axis_rotation() {
         // Panda-like: rpy (−π/2, 0, 0) with the joint about z.
         let p = *UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2, 0.0, 0.0)

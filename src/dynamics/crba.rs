@@ -291,9 +291,11 @@ mod tests {
         use crate::model::{Body, Joint, JointKind, JointLimits, ModelBuilder};
         use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
         use std::f64::consts::{FRAC_PI_2, PI};
+        // (parent, kind, axis, xyz, rpy)
+        type Spec = (Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]);
         let mut b = ModelBuilder::new("test", "mixed");
         #[rustfmt::skip]
-        let specs: [(Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]); 8] = [
+        let specs: [Spec; 8] = [
             (None, JointKind::Revolute, [0.0, 0.0, 1.0], [0.0, 0.0, 0.3], [FRAC_PI_2, 0.0, 0.0]),
             (Some(0), JointKind::Revolute, [0.0, 1.0, 0.0], [0.1, -0.2, 0.05], [0.0, 0.7, FRAC_PI_2]),
             (Some(1), JointKind::Revolute, [1.0, 0.0, 0.0], [0.0, 0.2, 0.1], [0.1, 0.2, 0.3]),
