@@ -17,6 +17,9 @@
 //! wait = "hybrid"                 # controller: "event" | "spin" | "hybrid" (rt::WaitStrategy)
 //! hybrid_margin_us = 100.0        # spin this long before the state is due (≤ half a period;
 //!                                 # default rt::wait::DEFAULT_HYBRID_MARGIN_NS)
+//! answer_window_us = 500.0        # plant: least time between a state and the tick that needs
+//!                                 # its answer, when the plant runs late (default and at most:
+//!                                 # half a period; 0: strict)
 //!
 //! [plant]                         # sim::PlantOptions, plus an optional payload
 //! integrator = "rk4"              # or "semi_implicit_euler"
@@ -673,6 +676,16 @@ type = "hold"
                 ":16: realtime.wait: unknown variant `sleepy`, expected one of `event`, `spin`, \
                  `hybrid`"
             ),
+            "{e}"
+        );
+        let a = |t: &str| {
+            load(&format!("{GOOD}[realtime]\n{t}\n")).map(|e| e.realtime.answer_window_ns)
+        };
+        assert_eq!(a("").unwrap(), None);
+        assert_eq!(a("answer_window_us = 12.5").unwrap(), Some(12_500));
+        let e = a("answer_window_us = -3.0").unwrap_err().to_string();
+        assert!(
+            e.contains(":16: realtime.answer_window_us: must be ≥ 0"),
             "{e}"
         );
         let e = w("hybrid_margin_us = -1.0").unwrap_err().to_string();

@@ -95,6 +95,7 @@ pub(super) struct RawRealtime {
     pub priority: i32,
     pub wait: WaitStrategy,
     pub hybrid_margin_us: Option<f64>,
+    pub answer_window_us: Option<f64>,
     pub lock_memory: bool,
     pub dma_latency: bool,
 }
@@ -107,6 +108,7 @@ impl Default for RawRealtime {
             priority: sched::DEFAULT_FIFO_PRIORITY.into(),
             wait: WaitStrategy::hybrid_default(),
             hybrid_margin_us: None,
+            answer_window_us: None,
             lock_memory: true,
             dma_latency: true,
         }

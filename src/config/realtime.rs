@@ -17,6 +17,17 @@ pub struct RealtimeSection {
     /// given, else the margin of `wait`) before the state is due, but at
     /// most half a period (see [`crate::process::loops::controller_wait`]).
     pub wait: WaitStrategy,
+    /// `answer_window_us` (default: half a period): the least time the
+    /// plant leaves the controller between publishing a state and
+    /// integrating the tick that needs its answer. It matters only when the
+    /// plant itself is late (it woke late, or catches up after a stall, so
+    /// the next tick is due right after the state went out); then the plant
+    /// spins up to this long for the answer instead of counting a miss the
+    /// controller could not have avoided — a real robot is never late, so
+    /// its controller always has its period. At most half a period (see
+    /// [`crate::process::loops::answer_window`]); 0 is the strict rule (a
+    /// late tick takes whatever answer is there).
+    pub answer_window_ns: Option<u64>,
     pub lock_memory: bool,
     pub dma_latency: bool,
 }
@@ -41,11 +52,19 @@ pub(super) fn validate(raw: RawRealtime) -> Result<RealtimeSection, (&'static st
         },
         (wait, _) => wait,
     };
+    let answer_window_ns = match raw.answer_window_us {
+        Some(us) if !(us.is_finite() && us >= 0.0) => {
+            return Err(("answer_window_us", "must be ≥ 0".into()));
+        }
+        Some(us) => Some((us * 1e3) as u64),
+        None => None,
+    };
     Ok(RealtimeSection {
         plant_core: raw.plant_core,
         controller_core: raw.controller_core,
         priority: raw.priority,
         wait,
+        answer_window_ns,
         lock_memory: raw.lock_memory,
         dma_latency: raw.dma_latency,
     })

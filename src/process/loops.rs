@@ -462,6 +462,27 @@ fn rt_settings(exp: &Experiment, core: Option<usize>, priority: i32) -> RtSettin
     RtSettings::control_loop(core, priority, r.lock_memory, r.dma_latency)
 }
 
+/// The plant's answer window in this experiment (`[realtime]
+/// answer_window_us`, default half a period), at most half a period: a
+/// plant that waited longer on late ticks would fall ever further behind
+/// its clock. Measured (docs/PERFORMANCE.md): at 20 kHz about 80 % of the
+/// missed commands followed a late plant tick, not a late controller.
+pub fn answer_window(exp: &Experiment) -> u64 {
+    let half = exp.period_ns / 2;
+    exp.realtime.answer_window_ns.map_or(half, |w| w.min(half))
+}
+
+/// Until when a plant tick at `now_ns` that found no answer to the state
+/// it published at `published_ns` waits for it: `published + window` when
+/// that is still ahead (the plant runs late, so the controller has not had
+/// its window yet), else `None` (the tick is on time and the command is
+/// missed, as without a window).
+#[inline]
+pub(crate) fn late_answer_deadline(published_ns: u64, window_ns: u64, now_ns: u64) -> Option<u64> {
+    let until = published_ns.saturating_add(window_ns);
+    (window_ns > 0 && now_ns < until).then_some(until)
+}
+
 /// The wait strategy of the controller in this experiment.
 ///
 /// `hybrid` spins for `hybrid_margin_us` before the state is due, but for
@@ -575,6 +596,8 @@ pub struct PlantLoop {
     deaths: u64,
     /// Publish time of the last state.
     prev_pub: u64,
+    /// [`answer_window`] of the experiment (realtime).
+    answer_window_ns: u64,
     /// The handshake's answer, for the first tick.
     pending: Option<CommandMsg>,
     started: bool,
@@ -623,6 +646,7 @@ impl PlantLoop {
             done: 0,
             deaths,
             prev_pub: 0,
+            answer_window_ns: answer_window(exp),
             pending: None,
             started: false,
             interrupted: false,
@@ -738,7 +762,16 @@ impl PlantLoop {
                 let cmd = match self.pending.take() {
                     Some(c) => Some(c),
                     None => {
-                        let c = self.commands.try_receive_answer(seq);
+                        let mut c = self.commands.try_receive_answer(seq);
+                        if c.is_none()
+                            && let Some(until) =
+                                late_answer_deadline(self.prev_pub, self.answer_window_ns, now_ns())
+                            && let WaitOutcome::Received(m) =
+                                self.commands
+                                    .wait_for_answer(seq, WaitStrategy::Spin, until, until)
+                        {
+                            c = Some(m);
+                        }
                         self.accept(c)
                     }
                 };
@@ -1482,6 +1515,31 @@ mod tests {
             ..Overrides::default()
         };
         Experiment::load(&path, &over).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn a_late_tick_waits_for_the_answer_only_inside_the_window() {
+        // state published at 1000 ns, window 10 µs
+        assert_eq!(late_answer_deadline(1_000, 10_000, 4_000), Some(11_000));
+        assert_eq!(late_answer_deadline(1_000, 10_000, 10_999), Some(11_000));
+        // on time: the window has passed, the command is missed at once
+        assert_eq!(late_answer_deadline(1_000, 10_000, 11_000), None);
+        assert_eq!(late_answer_deadline(1_000, 10_000, 60_000), None);
+        // no window: the strict rule
+        assert_eq!(late_answer_deadline(1_000, 0, 1_000), None);
+        assert_eq!(
+            late_answer_deadline(u64::MAX - 5, 10_000, 0),
+            Some(u64::MAX)
+        );
+        // capped at half a period
+        let mut exp = panda_at(20_000.0);
+        assert_eq!(answer_window(&exp), 25_000);
+        exp.realtime.answer_window_ns = Some(40_000);
+        assert_eq!(answer_window(&exp), 25_000);
+        exp.realtime.answer_window_ns = Some(10_000);
+        assert_eq!(answer_window(&exp), 10_000);
+        exp.realtime.answer_window_ns = Some(0);
+        assert_eq!(answer_window(&exp), 0);
     }
 
     #[test]
