@@ -1203,13 +1203,16 @@ impl Drop for Bursts {
 /// honestly and returns (missed, safe-mode entries, overruns).
 fn loaded_run(tag: &str, load: impl FnOnce() -> Box<dyn std::any::Any>) -> (u64, u64, u64) {
     let dir = tempdir(tag);
-    // A 3-tick watchdog (the default until the 20 ms one): the bursts below
-    // are meant to make it fire.
+    // A 3-tick watchdog (the default until the 20 ms one) and the strict
+    // miss rule (no answer window): the bursts below stall both loops, and
+    // the plant's catch-up ticks after each burst are meant to miss and
+    // make the watchdog fire. (With the default window the plant gives the
+    // controller its time after a stall, and they would not.)
     let (cfg, _) = common::experiment_copy(
         &dir,
         "panda_opspace_circle.toml",
         tag,
-        "\n[safety]\nwatchdog_ticks = 3\n",
+        "\n[realtime]\nanswer_window_us = 0.0\n[safety]\nwatchdog_ticks = 3\n",
     );
     let log = dir.join(format!("{tag}.mcap"));
     let out = {
