@@ -465,7 +465,7 @@ fn rt_settings(exp: &Experiment, core: Option<usize>, priority: i32) -> RtSettin
 /// The plant's answer window in this experiment (`[realtime]
 /// answer_window_us`, default half a period), at most half a period: a
 /// plant that waited longer on late ticks would fall ever further behind
-/// its clock. Measured (docs/PERFORMANCE.md): at 20 kHz about 80 % of the
+/// its clock. Measured (docs/PERFORMANCE.md): at 20 kHz 78–86 % of the
 /// missed commands followed a late plant tick, not a late controller.
 pub fn answer_window(exp: &Experiment) -> u64 {
     let half = exp.period_ns / 2;
