@@ -14,6 +14,13 @@ time, the live view's server and thread included], the viewer's received
 messages and the live-view drops; then the p99 lateness ratio
 with/without. Exit code 1 if any run dropped a logged record.
 
+--viewer-cores LIST (default 1: the experiment's controller core) pins the
+viewer process with sched_setaffinity, off the plant's core 0, as a real-time
+machine keeps its other processes off the loop's core (isolcpus, cpusets);
+--viewer-cores all leaves it where the scheduler puts it. On this 2-vCPU VM
+an unpinned viewer that lands on the plant's core raises the plant's wake-up
+lateness p50 by ~3 µs (docs/PERFORMANCE.md, "Live view").
+
 Uses the binary at --bin (default: target/release/torqueloop if built,
 else target/debug/torqueloop, and says which). Run as root for SCHED_FIFO.
 """
@@ -63,7 +70,7 @@ def experiment_copy(tmp, tag):
     return path
 
 
-def one_run(binary, tmp, rate, duration, live, tag):
+def one_run(binary, tmp, rate, duration, live, tag, viewer_cores=None):
     exp = experiment_copy(tmp, tag)
     jd = os.path.join(tmp, tag)
     cmd = [binary, "run", exp, "--clock", "realtime", "--rate", str(rate),
@@ -79,7 +86,9 @@ def one_run(binary, tmp, rate, duration, live, tag):
         args = [sys.executable, CLIENT, f"ws://127.0.0.1:{port}", "--out", rx]
         for t in TOPICS:
             args += ["--topic", t]
-        client = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        pin = (lambda: os.sched_setaffinity(0, viewer_cores)) if viewer_cores else None
+        client = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                  preexec_fn=pin)
     out, err = run.communicate()
     if run.returncode != 0:
         sys.exit(f"run failed ({run.returncode}):\n{out}\n{err}")
@@ -119,13 +128,17 @@ def main():
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--bin")
+    ap.add_argument("--viewer-cores", default="1",
+                    help="comma-separated cores for the viewer process, or 'all' (default: 1)")
     args = ap.parse_args()
+    viewer_cores = None if args.viewer_cores == "all" else {int(c) for c in args.viewer_cores.split(",")}
     binary = args.bin
     if not binary:
         rel = os.path.join(ROOT, "target", "release", "torqueloop")
         binary = rel if os.path.exists(rel) else os.path.join(ROOT, "target", "debug", "torqueloop")
     print(f"binary: {binary}; machine: {platform.node()}, {platform.platform()}, "
-          f"{os.cpu_count()} CPUs; {args.repeats} repeats of {args.duration} s, medians\n")
+          f"{os.cpu_count()} CPUs; {args.repeats} repeats of {args.duration} s, medians; "
+          f"viewer on cores {args.viewer_cores}\n")
     print("| rate | viewer | lateness p50 µs | p99 µs | round trip p50 µs | p99 µs | missed | log drops "
           "| recorder CPU % | viewer received | live-view drops |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -137,7 +150,7 @@ def main():
             for k in range(args.repeats):
                 for live in (False, True):
                     tag = f"r{rate}_{'live' if live else 'none'}_{k}"
-                    r = one_run(binary, tmp, rate, args.duration, live, tag)
+                    r = one_run(binary, tmp, rate, args.duration, live, tag, viewer_cores)
                     bad |= r["drops"] > 0 or not r["complete"]
                     res[live].append(r)
             for live in (False, True):
