@@ -24,7 +24,10 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use super::ros::{Header, Point, Pose, Quaternion, Time, Vector3, WORLD_FRAME};
+use super::ros::{
+    HEADER_DEF, Header, Point, Pose, Quaternion, TIME_DEF, Time, VECTOR3_DEP, Vector3, WORLD_FRAME,
+    with_deps,
+};
 use super::scene::tf_stride;
 use super::writer::{LogError, McapLog};
 
@@ -129,13 +132,9 @@ impl MarkerArray {
     pub const NAME: &'static str = "visualization_msgs/msg/MarkerArray";
 }
 
-const SEP: &str =
-    "================================================================================\n";
-
 /// The `ros2msg` text of [`MarkerArray`] with its dependencies.
 pub fn schema() -> String {
-    let parts: [(&str, &str); 13] = [
-        ("", "visualization_msgs/Marker[] markers\n"),
+    let deps: [(&str, &str); 12] = [
         (
             "visualization_msgs/Marker",
             "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\nint32 LINE_STRIP=4\n\
@@ -151,11 +150,8 @@ pub fn schema() -> String {
              string mesh_resource\nvisualization_msgs/MeshFile mesh_file\n\
              bool mesh_use_embedded_materials\n",
         ),
-        (
-            "std_msgs/Header",
-            "builtin_interfaces/Time stamp\nstring frame_id\n",
-        ),
-        ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n"),
+        ("std_msgs/Header", HEADER_DEF),
+        ("builtin_interfaces/Time", TIME_DEF),
         (
             "geometry_msgs/Pose",
             "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
@@ -165,12 +161,12 @@ pub fn schema() -> String {
             "geometry_msgs/Quaternion",
             "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
         ),
-        ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n"),
+        VECTOR3_DEP,
         (
             "std_msgs/ColorRGBA",
             "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
         ),
-        ("builtin_interfaces/Duration", "int32 sec\nuint32 nanosec\n"),
+        ("builtin_interfaces/Duration", TIME_DEF),
         (
             "sensor_msgs/CompressedImage",
             "std_msgs/Header header\nstring format\nuint8[] data\n",
@@ -181,17 +177,7 @@ pub fn schema() -> String {
             "string filename\nuint8[] data\n",
         ),
     ];
-    let mut s = String::new();
-    for (name, def) in parts {
-        if !name.is_empty() {
-            s.push_str(SEP);
-            s.push_str("MSG: ");
-            s.push_str(name);
-            s.push('\n');
-        }
-        s.push_str(def);
-    }
-    s
+    with_deps("visualization_msgs/Marker[] markers\n", &deps)
 }
 
 /// A contact plane as drawn: a point on it and its outward unit normal,

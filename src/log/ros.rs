@@ -59,10 +59,12 @@ pub const WORLD_FRAME: &str = "world";
 const SEP: &str =
     "================================================================================\n";
 
-const TIME_DEF: &str = "int32 sec\nuint32 nanosec\n";
-const HEADER_DEF: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
+pub(crate) const TIME_DEF: &str = "int32 sec\nuint32 nanosec\n";
+pub(crate) const HEADER_DEF: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
 
-fn with_deps(main: &str, deps: &[(&str, &str)]) -> String {
+/// The `ros2msg` text of a message: its own definition, then each
+/// dependency after a separator line and `MSG: name`.
+pub(crate) fn with_deps(main: &str, deps: &[(&str, &str)]) -> String {
     let mut s = main.to_string();
     for (name, def) in deps {
         s.push_str(SEP);
@@ -131,7 +133,8 @@ pub fn schemas() -> Vec<(&'static str, String)> {
     ]
 }
 
-const VECTOR3_DEP: (&str, &str) = ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
+pub(crate) const VECTOR3_DEP: (&str, &str) =
+    ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
 
 /// `builtin_interfaces/Time`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -52,23 +52,17 @@ pub struct Vector3Stamped {
 
 impl Vector3Stamped {
     pub const NAME: &'static str = "geometry_msgs/msg/Vector3Stamped";
-    pub const DEF: &'static str = "\
-std_msgs/Header header
-geometry_msgs/Vector3 vector
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-";
+    /// The `ros2msg` text with its dependencies.
+    pub fn schema() -> String {
+        ros::with_deps(
+            "std_msgs/Header header\ngeometry_msgs/Vector3 vector\n",
+            &[
+                ("std_msgs/Header", ros::HEADER_DEF),
+                ("builtin_interfaces/Time", ros::TIME_DEF),
+                ros::VECTOR3_DEP,
+            ],
+        )
+    }
 }
 
 const EMPTY: u64 = u64::MAX;
@@ -141,9 +135,11 @@ impl TrackingLog {
         let js_schema = schema_of(JointState::NAME);
         let error_channel = log.add_channel(TOPIC_TRACKING_ERROR, JointState::NAME, &js_schema)?;
         let ee_channel = match cartesian {
-            true => {
-                Some(log.add_channel(TOPIC_EE_ERROR, Vector3Stamped::NAME, Vector3Stamped::DEF)?)
-            }
+            true => Some(log.add_channel(
+                TOPIC_EE_ERROR,
+                Vector3Stamped::NAME,
+                &Vector3Stamped::schema(),
+            )?),
             false => None,
         };
         let limits_channel = log.add_channel(TOPIC_EFFORT_LIMITS, JointState::NAME, &js_schema)?;
