@@ -4,7 +4,8 @@
 //! experiment the layouts are drawn for (a 7-joint Panda with a Cartesian
 //! reference), or one the live view serves for that log (the decimated
 //! twins); every field a path names is in the topic's schema, and every
-//! joint index is within the message's array.
+//! joint index is within the message's array. The live layout reads no
+//! full-rate channel: only the decimated twins and the sparse topics.
 
 mod common;
 
@@ -113,6 +114,14 @@ fn every_topic_and_field_of_the_shipped_layouts_is_in_the_log_or_the_live_view()
                 assert!(
                     served.contains(topic),
                     "{file}: {path}: the live view serves no {topic}"
+                );
+                // Nothing at the loop's rate: a channel with a ≤ 60 Hz
+                // twin is read through the twin (a 10 kHz /ee_pose would
+                // cost the viewer, and the recorder's copies, 170× more
+                // than the screen can show).
+                assert!(
+                    !served.contains(&format!("/decimated{topic}")),
+                    "{file}: {path}: full-rate {topic}; the live layout reads /decimated{topic}"
                 );
             }
             assert!(

@@ -183,8 +183,10 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
     let mut references = BTreeMap::<u64, Vec<f64>>::new();
     let mut errors = BTreeMap::<u64, Vec<f64>>::new();
     let mut markers = BTreeMap::<u64, MarkerArray>::new();
+    let mut logged = BTreeMap::<String, u64>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        *logged.entry(m.channel.topic.clone()).or_default() += 1;
         match m.channel.topic.as_str() {
             ros::TOPIC_JOINT_STATES => {
                 let js: JointState = ros::decode(&m.data).unwrap();
@@ -301,6 +303,25 @@ fn a_live_viewer_receives_the_logs_joint_states_tf_and_robot_description() {
     assert!(
         (count(TOPIC_SCENE_MARKERS) as f64) <= 60.0 * DURATION_S + 2.0,
         "{n:?}"
+    );
+    // Only what the client subscribed to was copied for it: at most the
+    // log's messages of its full-rate topics, one twin's ≤ 60 Hz, and the
+    // other channels (/timing/plant, /ee_pose, …) not at all.
+    let subscribed: u64 = topics.iter().filter_map(|t| logged.get(*t)).sum();
+    let forwarded = live["forwarded"].as_u64().unwrap();
+    assert!(
+        forwarded <= subscribed,
+        "{live} vs {subscribed} of {logged:?}"
+    );
+    assert!(forwarded >= count(ros::TOPIC_JOINT_STATES), "{live} {n:?}");
+    let decimated = live["decimated"].as_u64().unwrap();
+    assert!((decimated as f64) <= 60.0 * DURATION_S + 2.0, "{live}");
+    // One /timing/plant message per tick, like /joint_states, and none
+    // copied: at least as many as the /joint_states the client received.
+    let unsubscribed = live["unsubscribed"].as_u64().unwrap();
+    assert!(
+        unsubscribed >= count(ros::TOPIC_JOINT_STATES),
+        "{live} {n:?}"
     );
     // The decimated twin: ≥ 1/60 s of plant time between messages.
     assert!(decimated_stamps.len() >= 50, "{n:?}");

@@ -43,8 +43,9 @@ VENV = os.path.join(HERE, ".venv-mcap")
 PACKAGES = ["mcap>=1.1", "mcap-ros2-support>=0.5", "websockets>=12"]
 
 
-def ensure_venv():
-    """Re-run inside a venv that has the packages (created on first use)."""
+def ensure_venv(script=None):
+    """Re-run `script` (default: this file) inside a venv that has the
+    packages (created on first use)."""
     py = os.path.join(VENV, "bin", "python")
     if os.path.abspath(sys.prefix) == os.path.abspath(VENV):
         return
@@ -55,7 +56,7 @@ def ensure_venv():
     if check.returncode != 0:
         print(f"installing {' '.join(PACKAGES)} into {VENV} ...", file=sys.stderr)
         subprocess.check_call([py, "-m", "pip", "install", "-q", *PACKAGES])
-    os.execv(py, [py, os.path.abspath(__file__), *sys.argv[1:]])
+    os.execv(py, [py, script or os.path.abspath(__file__), *sys.argv[1:]])
 
 
 def stamp_ns(msg):

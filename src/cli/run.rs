@@ -511,8 +511,8 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
     );
     if let Some(l) = &stats.live {
         println!(
-            "record: live view: {} connections, {} messages served (+{} decimated), {} live-view drops (the log's drops are counted above)",
-            l.connections, l.forwarded, l.decimated, l.queue_dropped
+            "record: live view: {} connections, {} messages served (+{} decimated), {} not copied (no subscriber), {} live-view drops (the log's drops are counted above)",
+            l.connections, l.forwarded, l.decimated, l.unsubscribed, l.queue_dropped
         );
     }
     if let Some(path) = &args.summary_json {

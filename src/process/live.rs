@@ -3,7 +3,8 @@
 //! `record --live`), with the official `foxglove` SDK.
 //!
 //! ```text
-//! recorder thread ── McapLog::put ──▶ Tap (copy, try_send; full → counted drop)
+//! recorder thread ── McapLog::put ──▶ Tap (subscribed? copy, try_send;
+//!                                        │      full → counted drop)
 //!                                        │ bounded queue (LIVE_QUEUE messages)
 //!                                        ▼
 //!                              viewer thread ── RawChannel::log ──▶ foxglove server
@@ -23,6 +24,11 @@
 //!   recorder never waits for it (a full queue drops the message for the
 //!   viewer only and counts it in [`LiveStats::queue_dropped`]), and the
 //!   SDK's per-client queues drop a stalled client's oldest messages.
+//! * Only what a client subscribes to is copied: the tap asks the SDK
+//!   whether a channel (or, on its decimation stride, its twin) has a
+//!   subscriber before it copies a message, so a viewer watching the
+//!   decimated topics (the shipped live layout) costs the recorder a few
+//!   hundred copies per second, not one per message of a 10 kHz log.
 //!   Without a connected client nothing is copied.
 //!
 //! **What the live-view drop count counts.** [`LiveStats::queue_dropped`]
@@ -130,6 +136,9 @@ pub struct LiveStats {
     pub queue_dropped: u64,
     /// Messages not copied because no client was connected.
     pub no_client: u64,
+    /// Messages not copied because no connected client subscribed to their
+    /// channel (nor, on its decimation stride, to its twin).
+    pub unsubscribed: u64,
     /// Clients that connected.
     pub connections: u64,
     /// Clients that went away (closed, or dropped by the SDK because its
@@ -143,16 +152,20 @@ struct Counters {
     decimated: AtomicU64,
     queue_dropped: AtomicU64,
     no_client: AtomicU64,
+    unsubscribed: AtomicU64,
     connections: AtomicU64,
     disconnections: AtomicU64,
     clients: AtomicUsize,
 }
 
 enum Item {
+    /// A message for the channel (`raw`) and/or its decimated twin (`twin`).
     Message {
         channel: u16,
         log_time: u64,
         data: Vec<u8>,
+        raw: bool,
+        twin: bool,
     },
     /// Send the latched messages to a client that subscribed late.
     Latched { topic: String, sink: Option<SinkId> },
@@ -161,22 +174,63 @@ enum Item {
 }
 
 /// The recorder's end: copies every message into the viewer's queue.
+/// What the tap knows of a channel: whether its channel and twin have
+/// subscribers (the SDK's lock-free `has_sinks`), and the twin's stride.
+struct TapChannel {
+    raw: Arc<RawChannel>,
+    /// The twin and the log time of its last message.
+    twin: Option<(Arc<RawChannel>, Option<u64>)>,
+    /// Always forwarded: the viewer thread keeps its last message for
+    /// clients that subscribe later.
+    latched: bool,
+}
+
+impl TapChannel {
+    /// Whether the message at `log_time` is due on the twin (≥ 1/60 s of
+    /// log time after the last one, or time went backwards); advances the
+    /// stride whether or not anybody subscribes, so a client that
+    /// subscribes to the twin gets the same instants as everyone.
+    fn twin_due(&mut self, log_time: u64) -> bool {
+        let min_gap = (1e9 / HUMAN_RATE_HZ) as u64;
+        match &mut self.twin {
+            Some((_, last)) if last.is_none_or(|t| log_time >= t + min_gap || log_time < t) => {
+                *last = Some(log_time);
+                true
+            }
+            _ => false,
+        }
+    }
+}
+
 struct LiveTap {
     tx: SyncSender<Item>,
     counters: Arc<Counters>,
+    channels: BTreeMap<u16, TapChannel>,
 }
 
 impl Tap for LiveTap {
     fn message(&mut self, channel: u16, log_time: u64, cdr: &[u8]) {
         let c = &self.counters;
+        let Some(ch) = self.channels.get_mut(&channel) else {
+            return;
+        };
+        let due = ch.twin_due(log_time);
         if c.clients.load(Ordering::Relaxed) == 0 {
             c.no_client.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let raw = ch.latched || ch.raw.has_sinks();
+        let twin = due && ch.twin.as_ref().is_some_and(|(t, _)| t.has_sinks());
+        if !raw && !twin {
+            c.unsubscribed.fetch_add(1, Ordering::Relaxed);
             return;
         }
         let item = Item::Message {
             channel,
             log_time,
             data: cdr.to_vec(),
+            raw,
+            twin,
         };
         match self.tx.try_send(item) {
             Ok(()) => {}
@@ -214,7 +268,7 @@ impl ServerListener for Listener {
 /// One served channel and its decimated twin.
 struct Served {
     raw: Arc<RawChannel>,
-    twin: Option<(Arc<RawChannel>, Option<u64>)>,
+    twin: Option<Arc<RawChannel>>,
 }
 
 /// A running live view.
@@ -222,6 +276,8 @@ pub struct LiveView {
     addr: SocketAddr,
     tx: Option<SyncSender<Item>>,
     counters: Arc<Counters>,
+    /// The channels as the tap sees them (cloned into each tap).
+    tap_channels: Vec<(u16, Arc<RawChannel>, Option<Arc<RawChannel>>, bool)>,
     thread: Option<JoinHandle<()>>,
     server: Option<foxglove::WebSocketServerHandle>,
     /// The SDK's sinks and channels refer to their context weakly: it must
@@ -287,12 +343,15 @@ impl LiveView {
     ) -> Result<Self, LiveError> {
         let ctx = Context::new();
         let mut served = BTreeMap::new();
+        let mut tap_channels = Vec::new();
         for info in channels {
             let raw = channel(&ctx, &info.topic, info)?;
             let twin = match twin_topic(&info.topic) {
-                Some(topic) => Some((channel(&ctx, &topic, info)?, None)),
+                Some(topic) => Some(channel(&ctx, &topic, info)?),
                 None => None,
             };
+            let latched = latched.iter().any(|(t, _)| *t == info.topic);
+            tap_channels.push((info.id, raw.clone(), twin.clone(), latched));
             served.insert(info.id, Served { raw, twin });
         }
         let by_topic: BTreeMap<String, u16> =
@@ -337,6 +396,7 @@ impl LiveView {
             addr: bound,
             tx: Some(tx),
             counters,
+            tap_channels,
             thread: Some(thread),
             server: Some(server),
             _ctx: ctx,
@@ -351,9 +411,22 @@ impl LiveView {
     /// The hook for [`crate::log::writer::McapLog::set_tap`].
     pub fn tap(&self) -> Box<dyn Tap> {
         let tx = self.tx.clone().expect("running");
+        let channels = self
+            .tap_channels
+            .iter()
+            .map(|(id, raw, twin, latched)| {
+                let ch = TapChannel {
+                    raw: raw.clone(),
+                    twin: twin.clone().map(|t| (t, None)),
+                    latched: *latched,
+                };
+                (*id, ch)
+            })
+            .collect();
         Box::new(LiveTap {
             tx,
             counters: self.counters.clone(),
+            channels,
         })
     }
 
@@ -369,6 +442,7 @@ impl LiveView {
             decimated: c.decimated.load(Ordering::Relaxed),
             queue_dropped: c.queue_dropped.load(Ordering::Relaxed),
             no_client: c.no_client.load(Ordering::Relaxed),
+            unsubscribed: c.unsubscribed.load(Ordering::Relaxed),
             connections: c.connections.load(Ordering::Relaxed),
             disconnections: c.disconnections.load(Ordering::Relaxed),
         }
@@ -402,12 +476,11 @@ impl Drop for LiveView {
 
 fn serve(
     rx: Receiver<Item>,
-    mut served: BTreeMap<u16, Served>,
+    served: BTreeMap<u16, Served>,
     by_topic: BTreeMap<String, u16>,
     latched: Vec<(String, Vec<u8>)>,
     counters: Arc<Counters>,
 ) {
-    let min_gap = (1e9 / HUMAN_RATE_HZ) as u64;
     // Foxglove wants Unix-epoch times: plant time from the first message
     // on, shifted to the wall clock of the moment it was served.
     let mut offset: Option<u64> = None;
@@ -423,21 +496,22 @@ fn serve(
                 channel,
                 log_time,
                 data,
+                raw,
+                twin,
             } => {
-                let Some(s) = served.get_mut(&channel) else {
+                let Some(s) = served.get(&channel) else {
                     continue;
                 };
                 let off = *offset.get_or_insert_with(|| wall().saturating_sub(log_time));
                 let meta = PartialMetadata {
                     log_time: Some(off + log_time),
                 };
-                s.raw.log_with_meta(&data, meta);
-                counters.forwarded.fetch_add(1, Ordering::Relaxed);
-                if let Some((twin, last)) = &mut s.twin
-                    && last.is_none_or(|t| log_time >= t + min_gap || log_time < t)
-                {
-                    twin.log_with_meta(&data, meta);
-                    *last = Some(log_time);
+                if raw {
+                    s.raw.log_with_meta(&data, meta);
+                    counters.forwarded.fetch_add(1, Ordering::Relaxed);
+                }
+                if let (true, Some(t)) = (twin, &s.twin) {
+                    t.log_with_meta(&data, meta);
                     counters.decimated.fetch_add(1, Ordering::Relaxed);
                 }
                 let topic = s.raw.topic();
