@@ -43,19 +43,19 @@ VENV = os.path.join(HERE, ".venv-mcap")
 PACKAGES = ["mcap>=1.1", "mcap-ros2-support>=0.5", "websockets>=12"]
 
 
-def ensure_venv(script=None):
-    """Re-run `script` (default: this file) inside a venv that has the
-    packages (created on first use)."""
+def ensure_venv(script=None, packages=PACKAGES, modules=("websockets", "mcap_ros2")):
+    """Re-run `script` (default: this file) inside a venv that has
+    `packages` (created on first use; installed unless `modules` import)."""
     py = os.path.join(VENV, "bin", "python")
     if os.path.abspath(sys.prefix) == os.path.abspath(VENV):
         return
     if not os.path.exists(py):
         print(f"creating {VENV} ...", file=sys.stderr)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    check = subprocess.run([py, "-c", "import websockets, mcap_ros2"], capture_output=True)
+    check = subprocess.run([py, "-c", "import " + ", ".join(modules)], capture_output=True)
     if check.returncode != 0:
-        print(f"installing {' '.join(PACKAGES)} into {VENV} ...", file=sys.stderr)
-        subprocess.check_call([py, "-m", "pip", "install", "-q", *PACKAGES])
+        print(f"installing {' '.join(packages)} into {VENV} ...", file=sys.stderr)
+        subprocess.check_call([py, "-m", "pip", "install", "-q", *packages])
     os.execv(py, [py, script or os.path.abspath(__file__), *sys.argv[1:]])
 
 

@@ -30,6 +30,9 @@ if command -v python3 >/dev/null; then
         --require /reference/ee_error --require /robot/effort_limits \
         --require /scene/markers --require /tf --require /robot_description
     rm -rf "$(dirname "$log")"
+    # The shipped Foxglove layouts against the panel types of the Foxglove
+    # SDK's `foxglove.layouts` (misspelled or misplaced settings).
+    python3 tools/foxglove/check_layouts.py
 else
     echo "python3 not found: skipping the Python MCAP reader check"
 fi
