@@ -173,9 +173,9 @@ enum Item {
     Stop,
 }
 
-/// The recorder's end: copies every message into the viewer's queue.
 /// What the tap knows of a channel: whether its channel and twin have
 /// subscribers (the SDK's lock-free `has_sinks`), and the twin's stride.
+#[derive(Clone)]
 struct TapChannel {
     raw: Arc<RawChannel>,
     /// The twin and the log time of its last message.
@@ -202,6 +202,8 @@ impl TapChannel {
     }
 }
 
+/// The recorder's end: copies each message a client subscribes to into the
+/// viewer's queue.
 struct LiveTap {
     tx: SyncSender<Item>,
     counters: Arc<Counters>,
@@ -277,7 +279,7 @@ pub struct LiveView {
     tx: Option<SyncSender<Item>>,
     counters: Arc<Counters>,
     /// The channels as the tap sees them (cloned into each tap).
-    tap_channels: Vec<(u16, Arc<RawChannel>, Option<Arc<RawChannel>>, bool)>,
+    tap_channels: BTreeMap<u16, TapChannel>,
     thread: Option<JoinHandle<()>>,
     server: Option<foxglove::WebSocketServerHandle>,
     /// The SDK's sinks and channels refer to their context weakly: it must
@@ -343,15 +345,19 @@ impl LiveView {
     ) -> Result<Self, LiveError> {
         let ctx = Context::new();
         let mut served = BTreeMap::new();
-        let mut tap_channels = Vec::new();
+        let mut tap_channels = BTreeMap::new();
         for info in channels {
             let raw = channel(&ctx, &info.topic, info)?;
             let twin = match twin_topic(&info.topic) {
                 Some(topic) => Some(channel(&ctx, &topic, info)?),
                 None => None,
             };
-            let latched = latched.iter().any(|(t, _)| *t == info.topic);
-            tap_channels.push((info.id, raw.clone(), twin.clone(), latched));
+            let tap = TapChannel {
+                raw: raw.clone(),
+                twin: twin.clone().map(|t| (t, None)),
+                latched: latched.iter().any(|(t, _)| *t == info.topic),
+            };
+            tap_channels.insert(info.id, tap);
             served.insert(info.id, Served { raw, twin });
         }
         let by_topic: BTreeMap<String, u16> =
@@ -411,22 +417,10 @@ impl LiveView {
     /// The hook for [`crate::log::writer::McapLog::set_tap`].
     pub fn tap(&self) -> Box<dyn Tap> {
         let tx = self.tx.clone().expect("running");
-        let channels = self
-            .tap_channels
-            .iter()
-            .map(|(id, raw, twin, latched)| {
-                let ch = TapChannel {
-                    raw: raw.clone(),
-                    twin: twin.clone().map(|t| (t, None)),
-                    latched: *latched,
-                };
-                (*id, ch)
-            })
-            .collect();
         Box::new(LiveTap {
             tx,
             counters: self.counters.clone(),
-            channels,
+            channels: self.tap_channels.clone(),
         })
     }
 
@@ -543,6 +537,44 @@ mod tests {
         );
         let e = parse_addr("localhost").unwrap_err().to_string();
         assert!(e.contains("HOST:PORT"), "{e}");
+    }
+
+    #[test]
+    fn the_twin_is_due_every_sixtieth_of_a_second_of_log_time() {
+        let ctx = Context::new();
+        let info = ChannelInfo {
+            id: 1,
+            topic: "/joint_states".into(),
+            schema_name: "std_msgs/msg/String".into(),
+            schema: "string data".into(),
+        };
+        let raw = channel(&ctx, &info.topic, &info).unwrap();
+        let twin = channel(&ctx, "/decimated/joint_states", &info).unwrap();
+        let mut ch = TapChannel {
+            raw: raw.clone(),
+            twin: Some((twin, None)),
+            latched: false,
+        };
+        let gap = (1e9 / HUMAN_RATE_HZ) as u64;
+        // A 10 kHz log: the first message, then one per ≥ 1/60 s.
+        let due: Vec<u64> = (0..10_000u64)
+            .map(|k| k * 100_000)
+            .filter(|&t| ch.twin_due(t))
+            .collect();
+        assert_eq!(due[0], 0);
+        assert!(due.windows(2).all(|w| w[1] - w[0] >= gap), "{due:?}");
+        assert!(due.windows(2).all(|w| w[1] - w[0] < gap + 100_000), "{due:?}");
+        assert_eq!(due.len(), 60, "{due:?}");
+        // Time going backwards (a new run's clock) restarts the stride.
+        assert!(ch.twin_due(5));
+        // Without a client nobody subscribes: nothing has sinks.
+        assert!(!raw.has_sinks());
+        let mut none = TapChannel {
+            raw,
+            twin: None,
+            latched: false,
+        };
+        assert!(!none.twin_due(0));
     }
 
     #[test]
