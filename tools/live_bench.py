@@ -183,11 +183,10 @@ def one_run(binary, tmp, rate, duration, topics, tag, viewer_cores=None):
     os.remove(log)
     if os.path.exists(rx):
         os.remove(rx)
-    p99 = sorted(lat)
     return {
         "lat": lat,
         "rt": rt,
-        "run_lat_p99": pct(p99, 99) / 1e3,
+        "run_lat_p99": pct(sorted(lat), 99) / 1e3,
         "missed": plant["summary"]["missed_commands"],
         "drops": rec["plant"]["dropped"] + rec["controller"]["dropped"],
         "complete": rec["complete"],
