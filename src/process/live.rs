@@ -563,7 +563,10 @@ mod tests {
             .collect();
         assert_eq!(due[0], 0);
         assert!(due.windows(2).all(|w| w[1] - w[0] >= gap), "{due:?}");
-        assert!(due.windows(2).all(|w| w[1] - w[0] < gap + 100_000), "{due:?}");
+        assert!(
+            due.windows(2).all(|w| w[1] - w[0] < gap + 100_000),
+            "{due:?}"
+        );
         assert_eq!(due.len(), 60, "{due:?}");
         // Time going backwards (a new run's clock) restarts the stride.
         assert!(ch.twin_due(5));
