@@ -20,6 +20,7 @@ from .client import (
     PlantLost,
     Refused,
     State,
+    check_handshake,
     experiment_of,
 )
 
@@ -40,6 +41,7 @@ __all__ = [
     "StateFlags",
     "StateMsg",
     "StateSlot",
+    "check_handshake",
     "experiment_hash",
     "experiment_of",
 ]

@@ -11,7 +11,21 @@ writes the command answering it (`answers_seq`, `dof`, protocol version
 set). The iteration ends after the final state; it raises `Refused` for a
 plant of another protocol version, DOF or experiment, and `PlantLost` when
 the plant died, exited or fell silent. SIGINT/SIGTERM send the plant a STOP
-request and end the iteration (`client.interrupted` is then True).
+request and end the iteration (`client.interrupted` is then True); the
+client installs handlers for both while it is open (in the main thread) and
+restores the previous ones in `close()`.
+
+A signal that arrives while the client blocks in iceoryx2's listener wait
+interrupts the wait: the bindings raise `ListenerWaitError('InterruptSignal')`
+before Python runs its signal handler. The client catches it, lets the
+handler run, and treats it as the signal (STOP, end of the iteration) — so a
+Ctrl-C never surfaces as an iceoryx2 error.
+
+Only public API of the iceoryx2 bindings is used (`EntryHandle.get()`,
+`EntryHandleMut.update_with_copy()`); their copies cost ≈ 1.5 µs per read and
+0.4 µs per write more than the private calls behind them (measured here,
+2026-12-22), a small part of a Python tick (≈ 85 µs round trip), and they
+keep working across the 0.10.x releases that the package allows.
 """
 
 import ctypes
@@ -60,8 +74,8 @@ _COMMAND_MSG_SIZE = 384
 # How often a waiting client looks for a dead or departed plant.
 PLANT_CHECK_NS = 20_000_000
 _STATE_SLOT_SIZE = ctypes.sizeof(StateSlot)
-_COMMAND_SLOT_SIZE = ctypes.sizeof(CommandSlot)
-_COMMAND_SLOT_ALIGN = ctypes.alignment(CommandSlot)
+# The signals that end a run (STOP), as for the Rust client.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _q(name: str) -> str:
@@ -85,6 +99,18 @@ class Refused(ClientError):
 class PlantLost(ClientError):
     """The plant died, exited without its final state, fell silent, or
     never came."""
+
+
+def _variant(err: Exception) -> str:
+    """The variant of an iceoryx2 error: the bindings raise e.g.
+    `WriterCreateError('ExceedsMaxSupportedWriters')`."""
+    return err.args[0] if err.args and isinstance(err.args[0], str) else ""
+
+
+def _run_pending_signal_handlers():
+    """Nothing, as a Python-level call: CPython runs the Python handlers of
+    signals that arrived meanwhile when a Python function is entered (an
+    interrupted iceoryx2 wait returns before they have run)."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +137,43 @@ class Handshake:
             f"protocol version {self.protocol_version}, experiment #{self.experiment_hash:016x}, "
             f"{hz:g} Hz (period {self.period_ns} ns), {self.dof} DOF, "
             f"model fingerprint {self.model_fingerprint:016x}"
+        )
+
+
+def check_handshake(
+    h: Handshake,
+    *,
+    experiment: str,
+    protocol_version: int,
+    before: Optional[Handshake] = None,
+    dof: Optional[int] = None,
+    expected_hash: Optional[int] = None,
+):
+    """The client's side of the handshake (docs/PROTOCOL.md §4.6): raise
+    `Refused`, naming both sides, for a plant of another protocol version;
+    on the first state (`before` None) for another DOF than `dof` or another
+    experiment hash than `expected_hash` (None: not checked); later for any
+    change from `before`."""
+    if h.protocol_version != protocol_version:
+        raise Refused(
+            f"refusing the plant of experiment {_q(experiment)}: it speaks torqueloop protocol "
+            f"version {h.protocol_version}, this client version {protocol_version}"
+        )
+    if before is None:
+        if dof is not None and h.dof != dof:
+            raise Refused(
+                f"refusing the plant of experiment {_q(experiment)}: it has {h.dof} DOF, "
+                f"this controller {dof}"
+            )
+        if expected_hash is not None and h.experiment_hash != expected_hash:
+            raise Refused(
+                f"refusing the plant on torqueloop/{experiment}/state: it runs experiment "
+                f"#{h.experiment_hash:016x}, not {_q(experiment)} (#{expected_hash:016x})"
+            )
+    elif h != before:
+        raise Refused(
+            f"refusing the plant of experiment {_q(experiment)}: its handshake changed mid-run.\n"
+            f"  now:    {h.describe()}\n  before: {before.describe()}"
         )
 
 
@@ -227,7 +290,7 @@ class Client:
         self._done = False
         self._pending: Optional[int] = None
         self._received_ns = 0
-        self._old_sigterm = None
+        self._old_handlers = {}
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
         self._node = (
             iox.NodeBuilder.new()
@@ -241,7 +304,6 @@ class Client:
         self._slot_addr = ctypes.addressof(self._slot)
         self._last_gen = (0, 0)
         self._cmd = CommandSlot()
-        self._cmd_ref = ctypes.byref(self._cmd)
         self._cmd.generation.epoch = _now_ns()
         self._cmd.msg.protocol_version = protocol_version
         self._tau = np.ctypeslib.as_array(self._cmd.msg.tau)
@@ -256,7 +318,8 @@ class Client:
         self._cmd_msg_addr = ctypes.addressof(self._cmd.msg)
         self._log_seq = 0
         if threading.current_thread() is threading.main_thread():
-            self._old_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm)
+            for sig in STOP_SIGNALS:
+                self._old_handlers[sig] = signal.signal(sig, self._on_stop_signal)
         if core is not None or priority is not None:
             self._apply_realtime(core, priority)
 
@@ -287,7 +350,9 @@ class Client:
                 self._state_event = sb(self._service("state_event")).event().open()
                 self._command_event = sb(self._service("command_event")).event().open()
                 break
-            except Exception as e:  # iceoryx2 raises its own error types
+            except (iox.BlackboardOpenError, iox.EventOpenError) as e:
+                # DoesNotExist until the plant has created them (or
+                # InsufficientPermissions, IncompatibleTypes, …: said below).
                 last = e
                 if time.monotonic() > give_up:
                     raise PlantLost(
@@ -298,17 +363,16 @@ class Client:
                 time.sleep(0.01)
         self._reader = self._state_svc.reader_builder().create()
         self._entry = self._reader.entry(ctypes.c_uint32(0), StateSlot)
-        # The bindings' own low-level calls behind EntryHandle.get() and
-        # EntryHandleMut.update_with_copy() (iceoryx2 0.10, pinned): a copy
-        # straight from/to shared memory, without the per-call bytes object
-        # and checks (half the cost of a tick's IPC in Python).
-        self._entry_get = getattr(self._entry, "__get")
         self._writer = None
         for attempt in range(2):
             try:
                 self._writer = self._command_svc.writer_builder().create()
                 break
-            except Exception as e:
+            except iox.WriterCreateError as e:
+                if _variant(e) != "ExceedsMaxSupportedWriters":
+                    raise ClientError(
+                        f"cannot write torqueloop/{self.experiment}/command: {e!r}"
+                    ) from e
                 if attempt == 0:
                     # The one writer may be a dead controller's: clean it up.
                     self._node.try_cleanup_dead_nodes()
@@ -323,11 +387,12 @@ class Client:
                 self._entry_mut = self._writer.entry(ctypes.c_uint32(key), CommandSlot)
                 self.command_entry = key
                 break
-            except Exception:
+            except iox.EntryHandleMutError as e:
+                if _variant(e) != "HandleAlreadyExists":
+                    raise ClientError(
+                        f"cannot claim entry {key} of torqueloop/{self.experiment}/command: {e!r}"
+                    ) from e
                 continue  # held by a crashed controller's handle
-        if self._entry_mut is not None:
-            self._entry_data_ptr = getattr(self._entry_mut, "__get_data_ptr")
-            self._entry_update = getattr(self._entry_mut, "__update_data_ptr")
         if self._entry_mut is None:
             raise Refused(
                 f"all {COMMAND_SLOTS} entries of torqueloop/{self.experiment}/command are held "
@@ -349,10 +414,13 @@ class Client:
                 .publish_subscribe(ControllerBatch)
                 .open()
             )
-            self._log_svc = svc
+        except iox.PublishSubscribeOpenError:
+            return None  # no recorder (DoesNotExist), or not ours to join
+        self._log_svc = svc
+        try:
             return svc.publisher_builder().create()
-        except Exception:
-            return None
+        except iox.PublisherCreateError:
+            return None  # the recorder's publisher limit: it logs the plant alone
 
     def _log(self, now_ns: int):
         """Append the command just sent to the log batch; publish a full one.
@@ -378,7 +446,7 @@ class Client:
         if self._log_pub is not None and self._batch.count > 0:
             try:
                 self._log_pub.send_copy(self._batch)
-            except Exception:
+            except (iox.LoanError, iox.SendError):
                 pass  # the recorder counts the gap
             self._batch.count = 0
 
@@ -397,15 +465,14 @@ class Client:
             if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
                 self.realtime_warnings.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
 
-    def _on_sigterm(self, signum, frame):
+    def _on_stop_signal(self, signum, frame):
         self._stop_flag = True
 
     # -- the loop ----------------------------------------------------------
 
     def _take(self) -> bool:
         """Copy the state entry into the buffer if it holds a new value."""
-        ptr, _ = self._entry_get()
-        ctypes.memmove(self._slot_addr, ptr, _STATE_SLOT_SIZE)
+        ctypes.memmove(self._slot_addr, self._entry.get().data, _STATE_SLOT_SIZE)
         g = self._slot.generation
         gen = (g.epoch, g.count)
         if gen == self._last_gen or g.count == 0:
@@ -425,9 +492,28 @@ class Client:
             if not self._spin:
                 # At least 1 µs: iceoryx2 turns a shorter timeout into none.
                 slice_ns = max(1_000, min(deadline_ns - now, 10_000_000))
-                for ev in self._listener.timed_wait(iox.Duration.from_nanos(slice_ns)):
+                try:
+                    events = self._listener.timed_wait(iox.Duration.from_nanos(slice_ns))
+                except iox.ListenerWaitError as e:
+                    if _variant(e) != "InterruptSignal":
+                        raise ClientError(
+                            f"waiting on torqueloop/{self.experiment}/state_event: {e!r}"
+                        ) from e
+                    self._interrupted_wait()
+                    return False
+                for ev in events:
                     if ev.id.as_value in (EVENT_PEER_LEFT, EVENT_PEER_DEAD):
                         return self._take()
+
+    def _interrupted_wait(self):
+        """A signal interrupted the listener's wait (EINTR). With this
+        client's handlers installed, the signal was SIGINT/SIGTERM if the
+        handler, run now, sets the stop flag (another signal with a Python
+        handler only interrupts the wait, which goes on). Without them (a
+        client outside the main thread) the interruption is the signal."""
+        _run_pending_signal_handlers()
+        if not self._old_handlers:
+            self._stop_flag = True
 
     def _check_plant(self, seen_state: bool):
         """Raise PlantLost when the plant's process died or exited (its
@@ -442,31 +528,18 @@ class Client:
 
     def _check_handshake(self, msg):
         h = Handshake.of(msg)
-        exp = self.experiment
-        if h.protocol_version != self.protocol_version:
-            raise Refused(
-                f"refusing the plant of experiment {_q(exp)}: it speaks torqueloop protocol "
-                f"version {h.protocol_version}, this client version {self.protocol_version}"
-            )
+        check_handshake(
+            h,
+            experiment=self.experiment,
+            protocol_version=self.protocol_version,
+            before=self.handshake,
+            dof=self.dof,
+            expected_hash=self._expected_hash,
+        )
         if self.handshake is None:
-            if self.dof is not None and h.dof != self.dof:
-                raise Refused(
-                    f"refusing the plant of experiment {_q(exp)}: it has {h.dof} DOF, "
-                    f"this controller {self.dof}"
-                )
-            if self._expected_hash is not None and h.experiment_hash != self._expected_hash:
-                raise Refused(
-                    f"refusing the plant on torqueloop/{exp}/state: it runs experiment "
-                    f"#{h.experiment_hash:016x}, not {_q(exp)} (#{self._expected_hash:016x})"
-                )
             self.handshake = h
             self.dof = h.dof
             self._state = State(self._slot.msg, h.dof)
-        elif h != self.handshake:
-            raise Refused(
-                f"refusing the plant of experiment {_q(exp)}: its handshake changed mid-run.\n"
-                f"  now:    {h.describe()}\n  before: {self.handshake.describe()}"
-            )
 
     def states(self) -> Iterator[State]:
         """Each new state once, until the final one (see the module doc)."""
@@ -559,18 +632,18 @@ class Client:
     def _publish(self):
         self._cmd.generation.count += 1
         self._cmd.msg.t_sent_ns = _now_ns()
-        cell = self._entry_data_ptr(_COMMAND_SLOT_SIZE, _COMMAND_SLOT_ALIGN)
-        ctypes.memmove(cell, self._cmd_ref, _COMMAND_SLOT_SIZE)
-        self._entry_update()
+        self._entry_mut.update_with_copy(self._cmd)
         self._notifier.notify()
 
     # -- the end -----------------------------------------------------------
 
     def close(self):
         """Release the ports (a new controller may then attach)."""
-        if self._old_sigterm is not None:
-            signal.signal(signal.SIGTERM, self._old_sigterm)
-            self._old_sigterm = None
+        for sig, old in self._old_handlers.items():
+            # None: a handler not installed from Python; leave ours (inert).
+            if old is not None:
+                signal.signal(sig, old)
+        self._old_handlers = {}
         self._flush_log()
         for name in ("_log_pub", "_notifier", "_listener", "_entry_mut", "_writer", "_entry", "_reader"):
             port = getattr(self, name, None)
