@@ -11,7 +11,8 @@
 //! - a client with the wrong DOF, another protocol version, or for another
 //!   experiment file is refused, naming both sides;
 //! - two clients: the second is refused; the first killed (SIGKILL): safe
-//!   mode, and a new client re-attaches and resumes control.
+//!   mode, and a new client re-attaches and resumes control;
+//! - SIGINT to the Python client while it waits: STOP, both exit 0.
 //!
 //! The Python side runs in the venv that `tools/test.sh` makes
 //! (`tools/client_venv.sh`: `pip install ./python pin`) or the interpreter
@@ -258,6 +259,66 @@ fn python_client_runs_2_s_realtime_at_1_khz_with_a_complete_log() {
             .unwrap();
     assert_eq!(rec["controller"]["records"], answered, "{rec}");
     assert_eq!(rec["controller"]["dropped"], 0, "{rec}");
+}
+
+/// Ctrl-C to the Python example client (SIGINT to its PID) while it blocks
+/// in iceoryx2's listener wait, which the bindings end with
+/// `ListenerWaitError('InterruptSignal')` before Python's handler runs: the
+/// client sends STOP and exits 0, and the plant ends the run early, marked
+/// interrupted, with exit 0 (issue 23 item 10).
+#[test]
+fn sigint_to_the_python_client_sends_stop_and_both_exit_0() {
+    let _g = serial();
+    let dir = scratch_dir("ext-pysigint");
+    let (cfg, name) = experiment_copy(&dir, CONFIG, "pysigint", NO_WATCHDOG);
+    let run = spawn(&mut run_cmd(
+        &cfg,
+        &dir,
+        &[
+            "--external-controller",
+            "--clock",
+            "realtime",
+            "--duration",
+            "60",
+            "--no-record",
+            "--json-dir",
+            dir.join("json").to_str().unwrap(),
+        ],
+    ));
+    let c = spawn(
+        Command::new(python())
+            .arg(py_example())
+            .arg("--config")
+            .arg(&cfg),
+    );
+    let probe = StateProbe::attach(&name);
+    probe.wait_for("control past tick 300", |s| s.seq > 300 && !in_safe_mode(s));
+    // SAFETY: kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(c.id() as i32, libc::SIGINT) }, 0);
+    let co = finish(c, Duration::from_secs(20), "the interrupted Python client");
+    let ro = finish(run, Duration::from_secs(20), "run");
+    assert!(co.status.success(), "client: {}", text(&co));
+    let out = String::from_utf8_lossy(&co.stdout);
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("pd_gravity.py: ") && l.ends_with(" commands, interrupted")),
+        "the client reports the interruption: {}",
+        text(&co)
+    );
+    let err = String::from_utf8_lossy(&co.stderr);
+    assert!(
+        !err.contains("ListenerWaitError") && !err.contains("Traceback"),
+        "{}",
+        text(&co)
+    );
+    assert!(ro.status.success(), "run: {}", text(&ro));
+    let p = plant_json(&dir);
+    assert_eq!(p["interrupted"], true, "the STOP ended the run: {p}");
+    let ticks = p["summary"]["ticks"].as_u64().unwrap();
+    assert!(
+        ticks > 300 && ticks < 60_000,
+        "stopped early: {ticks} ticks"
+    );
 }
 
 #[test]

@@ -1273,7 +1273,10 @@ fn a_realtime_run_on_loaded_cores_degrades_honestly() {
     // 200 ms: the watchdog must fire and control resume each time.
     let bursts = Bursts::start(Duration::from_millis(30), Duration::from_millis(200));
     if bursts.is_none() {
-        eprintln!("SCHED_FIFO not permitted: burst load skipped");
+        common::cannot_run(
+            "SCHED_FIFO is not permitted, so the burst half of \
+             a_realtime_run_on_loaded_cores_degrades_honestly did not run",
+        );
         return;
     }
     drop(bursts);

@@ -7,6 +7,8 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
+mod common;
+
 fn jitter(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_torqueloop"))
         .arg("jitter")
@@ -141,7 +143,7 @@ fn default_cores_and_text_output() {
 #[test]
 fn ipc_ping_pong_short_run() {
     if online_cores() < 2 {
-        eprintln!("skipped: --ipc needs two cores");
+        common::cannot_run("ipc_ping_pong_short_run: --ipc needs two cores");
         return;
     }
     let v = json_of(&jitter(&[
@@ -224,13 +226,8 @@ fn vs_cyclictest_when_installed() {
     let found = std::env::var_os("PATH")
         .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("cyclictest").is_file()));
     // CI installs rt-tests (.ci/run), so there the comparison must run.
-    let ci = std::env::var_os("CI").is_some_and(|v| v == "true");
     if !found {
-        assert!(
-            !ci,
-            "cyclictest (rt-tests) is not installed, and CI must run this test"
-        );
-        eprintln!("skipped: cyclictest (rt-tests) is not installed");
+        common::cannot_run("vs_cyclictest_when_installed: cyclictest (rt-tests) is not installed");
         return;
     }
     let v = json_of(&jitter(&[
@@ -249,8 +246,9 @@ fn vs_cyclictest_when_installed() {
     assert_eq!(ct["available"], true, "{ct}");
     if let Some(e) = ct.get("error") {
         // E.g. not permitted to lock memory as a normal user: reported.
-        assert!(!ci, "cyclictest could not run in CI (root): {e}");
-        eprintln!("cyclictest could not run here: {e}");
+        common::cannot_run(&format!(
+            "vs_cyclictest_when_installed: cyclictest could not run: {e}"
+        ));
         return;
     }
     assert_eq!(ct["interval_us"], 500);

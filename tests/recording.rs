@@ -128,10 +128,13 @@ fn torqueloop(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// topic → [(sequence, log time, data)].
+type Messages = BTreeMap<String, Vec<(u64, u64, Vec<u8>)>>;
+
 /// (topic → [(sequence, log time, data)]) of every readable message; stops
 /// at the first unreadable record (a file cut by a crash).
-fn messages(bytes: &[u8]) -> (BTreeMap<String, Vec<(u64, u64, Vec<u8>)>>, bool) {
-    let mut out = BTreeMap::<String, Vec<(u64, u64, Vec<u8>)>>::new();
+fn messages(bytes: &[u8]) -> (Messages, bool) {
+    let mut out = Messages::new();
     let mut clean = true;
     let Ok(stream) = mcap::MessageStream::new(bytes) else {
         return (out, false);

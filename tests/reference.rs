@@ -164,6 +164,9 @@ struct Report {
     label: String,
     checks: usize,
     failures: Vec<String>,
+    /// Per quantity (`frame_placements[x]` counted as `frame_placements`):
+    /// the largest normwise error `max|x − ref| / max(1, max|ref|)` seen.
+    worst: BTreeMap<String, f64>,
 }
 
 impl Report {
@@ -172,6 +175,7 @@ impl Report {
             label: label.into(),
             checks: 0,
             failures: Vec::new(),
+            worst: BTreeMap::new(),
         }
     }
 
@@ -191,6 +195,9 @@ impl Report {
             return self.fail(at, msg);
         }
         let (worst, err, scale) = common::normwise_error(&got.data, &want.data);
+        let kind = quantity.split('[').next().unwrap_or(quantity).to_string();
+        let w = self.worst.entry(kind).or_insert(0.0);
+        *w = w.max(err / scale);
         if err > tol * scale {
             let place = if want.cols == 1 {
                 format!("[{worst}]")
@@ -206,7 +213,19 @@ impl Report {
     }
 
     /// Panics with every failure, or returns the number of checks done.
+    /// Prints the largest normwise error per quantity either way (what the
+    /// tolerances and README's "≤ 2e-14" are measured against).
     fn finish(self) -> usize {
+        let worst: Vec<String> = self
+            .worst
+            .iter()
+            .map(|(q, e)| format!("{q} {e:.1e}"))
+            .collect();
+        eprintln!(
+            "{}: largest normwise errors: {}",
+            self.label,
+            worst.join(", ")
+        );
         if !self.failures.is_empty() {
             let mut msg = format!(
                 "{} of {} checks failed:\n",

@@ -22,10 +22,11 @@ handler run, and treats it as the signal (STOP, end of the iteration) — so a
 Ctrl-C never surfaces as an iceoryx2 error.
 
 Only public API of the iceoryx2 bindings is used (`EntryHandle.get()`,
-`EntryHandleMut.update_with_copy()`); their copies cost ≈ 1.5 µs per read and
-0.4 µs per write more than the private calls behind them (measured here,
-2026-12-22), a small part of a Python tick (≈ 85 µs round trip), and they
-keep working across the 0.10.x releases that the package allows.
+`EntryHandleMut.update_with_copy()`); they cost 1.3–1.5 µs per read and
+0.3–0.45 µs per write more than the private calls behind them (measured
+2026-12-22, docs/PERFORMANCE.md "External controllers"), a small part of a
+Python tick (≈ 85 µs round trip), and they keep working across the 0.10.x
+releases that the package allows.
 """
 
 import ctypes

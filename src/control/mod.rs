@@ -49,18 +49,59 @@
 //! # Testing for allocations
 //!
 //! A counting `#[global_allocator]` can only be installed once per binary,
-//! so the zero-allocation check belongs in an integration test under
-//! `tests/` (like `tests/alloc_free.rs` for the dynamics). Everything it
-//! needs is public:
+//! so the zero-allocation check belongs in its own binary: an integration
+//! test under `tests/` (like `tests/alloc_free.rs`), or this example, which
+//! runs as a doctest. Everything it needs is public:
 //!
-//! ```ignore
-//! use torqueloop::control::{self, ControlOutput, ControllerConfig, Reference};
-//! let cfg: ControllerConfig = toml::from_str("law = \"opspace\"\nkp = 400")?;
-//! let mut c = control::build_controller(&cfg, model.clone(), Reference::Cartesian(traj))?;
-//! let mut out = ControlOutput::new(c.dof());
-//! c.compute(0.0, &q, &qd, &mut out); // first tick may latch the posture/IK start
-//! let n = allocations_in(|| for k in 0..100 { c.compute(k as f64 * 1e-3, &q, &qd, &mut out) });
-//! assert_eq!(n, 0);
+//! ```
+//! use std::alloc::{GlobalAlloc, Layout, System};
+//! use std::cell::Cell;
+//! use std::path::Path;
+//!
+//! use torqueloop::config::{Experiment, Overrides};
+//! use torqueloop::control::{ControlOutput, build_controller};
+//!
+//! /// Counts this thread's allocations.
+//! struct Counting;
+//! thread_local! {
+//!     static ALLOCS: Cell<u64> = const { Cell::new(0) };
+//! }
+//! unsafe impl GlobalAlloc for Counting {
+//!     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+//!         ALLOCS.with(|c| c.set(c.get() + 1));
+//!         unsafe { System.alloc(layout) }
+//!     }
+//!     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+//!         unsafe { System.dealloc(ptr, layout) }
+//!     }
+//! }
+//! #[global_allocator]
+//! static COUNTING: Counting = Counting;
+//!
+//! fn allocations_in(f: impl FnOnce()) -> u64 {
+//!     let before = ALLOCS.with(|c| c.get());
+//!     f();
+//!     ALLOCS.with(|c| c.get()) - before
+//! }
+//!
+//! fn main() -> Result<(), Box<dyn std::error::Error>> {
+//!     // The Panda's operational-space law on its Cartesian circle.
+//!     let file = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/panda_opspace_circle.toml");
+//!     let exp = Experiment::load(Path::new(file), &Overrides::default())?;
+//!     let mut c = build_controller(&exp.controller, exp.controller_model.clone(), exp.reference()?)?;
+//!     assert_eq!(c.name(), "opspace");
+//!     let mut out = ControlOutput::new(c.dof());
+//!     let (q, qd) = (vec![0.1; c.dof()], vec![0.0; c.dof()]);
+//!     c.compute(0.0, &q, &qd, &mut out); // the first tick may latch the posture/IK start
+//!     let n = allocations_in(|| {
+//!         for k in 1..100 {
+//!             c.compute(k as f64 * 1e-3, &q, &qd, &mut out);
+//!         }
+//!     });
+//!     assert_eq!(n, 0, "{n} allocations in 99 ticks");
+//!     assert!(out.tau.iter().all(|t| t.is_finite()));
+//!     Ok(())
+//! }
 //! ```
 //!
 //! Inside this crate's unit tests (which cannot set a global allocator) a

@@ -37,8 +37,8 @@ pub(crate) fn joint_kinematics(data: &mut Data, q: &[f64]) {
         "q has {} entries, the model has {n} joints",
         q.len()
     );
-    for i in 0..n {
-        data.li_m_i[i] = data.joints[i].transform(q[i]);
+    for ((m, joint), &qi) in data.li_m_i.iter_mut().zip(&data.joints).zip(q) {
+        *m = joint.transform(qi);
     }
     joint_world_placements(data);
 }

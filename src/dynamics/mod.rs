@@ -506,8 +506,10 @@ pub(crate) mod test_models {
     /// A branched 3-D tree with revolute and prismatic joints about skew
     /// axes, for algorithm tests that chains would not exercise.
     pub fn tree() -> Model {
+        /// Parent, kind, axis, placement translation and rpy.
+        type JointSpec = (Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]);
         let mut b = ModelBuilder::new("test", "tree");
-        let specs: [(Option<usize>, JointKind, [f64; 3], [f64; 3], [f64; 3]); 6] = [
+        let specs: [JointSpec; 6] = [
             (
                 None,
                 JointKind::Revolute,

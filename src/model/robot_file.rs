@@ -288,16 +288,19 @@ pub(crate) mod reference {
         Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
     }
 
-    /// `../shared/reference/robots/<file>`, or `None` (with a note) when the
-    /// shared reference data is not checked out.
+    /// `tests/data/reference/robots/<file>`: the shared reference robots,
+    /// copied into the repository (its README.md) so that these tests always
+    /// compare. Always `Some` (a missing file fails the test: it used to
+    /// return `None` and let the test pass without comparing anything).
     pub fn reference_file(file: &str) -> Option<PathBuf> {
-        let p = manifest("../shared/reference/robots").join(file);
-        if p.exists() {
-            Some(p)
-        } else {
-            eprintln!("note: {} not found; skipping the comparison", p.display());
-            None
-        }
+        let p = manifest("tests/data/reference/robots").join(file);
+        assert!(
+            p.is_file(),
+            "{} is missing: the reference robots are checked in (copies of \
+             ../shared/reference/robots, see the README.md beside them)",
+            p.display()
+        );
+        Some(p)
     }
 
     pub fn json(robot: &str) -> Option<Value> {

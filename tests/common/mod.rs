@@ -13,6 +13,18 @@ pub fn repo_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
+/// Whether the tests run under CI (`CI=true`, as .ci/run's runner sets it).
+pub fn in_ci() -> bool {
+    std::env::var_os("CI").is_some_and(|v| v == "true")
+}
+
+/// A test (or part of one) that cannot run on this machine: under CI that
+/// fails the test; elsewhere the caller skips it, and this says so loudly.
+pub fn cannot_run(why: &str) {
+    assert!(!in_ci(), "CI=true, and this test cannot run here: {why}");
+    eprintln!("\n*** SKIPPED (not under CI): {why} ***\n");
+}
+
 /// One of the shipped robots from `configs/robots/<name>.toml`.
 pub fn robot(name: &str) -> Model {
     let path = repo_path(&format!("configs/robots/{name}.toml"));
