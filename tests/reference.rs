@@ -7,9 +7,12 @@
 //! checked) and every public state: RNEA, gravity, Coriolis, CRBA, ABA, the
 //! end-effector, frame and joint placements, the world-aligned Jacobian,
 //! `J̇ q̇`, and the operational-space inertias; plus the free-fall RK4
-//! simulation. Tolerances are those of the reference README, normwise per
-//! quantity: `max|x − ref| ≤ tol · max(1, max|ref|)` with `tol = 1e-9`
-//! (`1e-8` for `Λ`); entries marked `valid: false` are skipped.
+//! simulation. Normwise per quantity, `max|x − ref| ≤ tol · max(1,
+//! max|ref|)`, with tolerances far below the reference README's `1e-9`
+//! (`1e-8` for `Λ`): what the library holds, with a small margin (from
+//! `1e-14` for kinematics, RNEA and CRBA to `2e-12` for ABA and `Λ`; the
+//! `TOL_*` constants; the test prints the largest errors it sees). Entries
+//! marked `valid: false` are skipped.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -27,10 +30,24 @@ use torqueloop::sim::{Integrator, IntegratorWorkspace};
 
 mod common;
 
-/// Normwise tolerance of every quantity but `Λ`.
+/// The reference README's normwise tolerance (`1e-8` for `Λ`), which the
+/// self-test of the check below uses. The library holds much tighter ones:
 const TOL: f64 = 1e-9;
-/// Normwise tolerance of the operational-space inertias (cond up to 1e6).
-const TOL_LAMBDA: f64 = 1e-8;
+// The tolerances asserted, a small margin above the largest normwise error
+// measured over the five models (this test prints them; 2026-12-22, in
+// brackets), and what README.md ("Dynamics") claims:
+/// Poses, Jacobian, `J̇ q̇`, RNEA, `g`, CRBA `M` (≤ 1.7e-15).
+const TOL_KINEMATICS: f64 = 1e-14;
+/// `C(q, q̇) q̇` (≤ 1.5e-14).
+const TOL_CORIOLIS: f64 = 5e-14;
+/// ABA `q̈` (≤ 5.6e-13: the Puma's ill-conditioned `M`).
+const TOL_ABA: f64 = 2e-12;
+/// The operational-space inertias `Λ` (≤ 3.0e-13; cond up to 1e6).
+const TOL_LAMBDA: f64 = 2e-12;
+/// The free-fall RK4 simulation's `q`, `q̇` (≤ 5.2e-14).
+const TOL_SIMULATION: f64 = 2e-13;
+/// Its total energy (≤ 5.1e-15).
+const TOL_ENERGY: f64 = 2e-14;
 
 // ---------------------------------------------------------------- fixture
 
@@ -307,15 +324,21 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
         let at = at.as_str();
         let v = |x: &[f64]| Arr::vector(x);
         let got = v(rnea(m, &mut d, &s.q, &s.qd, &s.qdd).as_slice());
-        rep.close(at, "rnea", got, v(&s.rnea_tau), TOL);
+        rep.close(at, "rnea", got, v(&s.rnea_tau), TOL_KINEMATICS);
         let got = v(gravity(m, &mut d, &s.q).as_slice());
-        rep.close(at, "gravity", got, v(&s.gravity_g), TOL);
+        rep.close(at, "gravity", got, v(&s.gravity_g), TOL_KINEMATICS);
         let got = v(coriolis(m, &mut d, &s.q, &s.qd).as_slice());
-        rep.close(at, "coriolis", got, v(&s.coriolis_cqd), TOL);
+        rep.close(at, "coriolis", got, v(&s.coriolis_cqd), TOL_CORIOLIS);
         let got = Arr::dmatrix(crba(m, &mut d, &s.q));
-        rep.close(at, "mass_matrix", got, Arr::nested(&s.mass_matrix), TOL);
+        rep.close(
+            at,
+            "mass_matrix",
+            got,
+            Arr::nested(&s.mass_matrix),
+            TOL_KINEMATICS,
+        );
         let got = v(aba(m, &mut d, &s.q, &s.qd, &s.tau).as_slice());
-        rep.close(at, "aba", got, v(&s.aba_qdd), TOL);
+        rep.close(at, "aba", got, v(&s.aba_qdd), TOL_ABA);
 
         forward_kinematics(m, &mut d, &s.q);
         let pose = |d: &Data, k: usize| Arr::matrix4(&d.o_m_f[k].to_homogeneous());
@@ -324,7 +347,7 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
             "ee_placement",
             pose(&d, ee),
             Arr::nested(&s.ee_placement),
-            TOL,
+            TOL_KINEMATICS,
         );
         for (name, k) in &frames {
             if let (Some(k), Some(want)) = (k, s.frame_placements.get(name)) {
@@ -333,7 +356,7 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
                     &format!("frame_placements[{name}]"),
                     pose(&d, *k),
                     Arr::nested(want),
-                    TOL,
+                    TOL_KINEMATICS,
                 );
             }
         }
@@ -344,7 +367,7 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
                 &format!("joint_placements[{k}]"),
                 got,
                 Arr::nested(want),
-                TOL,
+                TOL_KINEMATICS,
             );
         }
 
@@ -354,10 +377,16 @@ fn check_states(label: &str, m: &Model, fx: &Fixture) -> usize {
             "jacobian_lwa",
             Arr::dmatrix(&d.jacobian),
             Arr::nested(&s.jacobian_lwa),
-            TOL,
+            TOL_KINEMATICS,
         );
         let got = frame_classical_acceleration(m, &mut d, &s.q, &s.qd, None, ee);
-        rep.close(at, "jdot_qd_lwa", v(got.as_slice()), v(&s.jdot_qd_lwa), TOL);
+        rep.close(
+            at,
+            "jdot_qd_lwa",
+            v(got.as_slice()),
+            v(&s.jdot_qd_lwa),
+            TOL_KINEMATICS,
+        );
 
         let mut lambda = |name: &str, block: OpSpaceBlock, r: &LambdaRef| {
             let Some(want) = r.matrix.as_ref().filter(|_| r.valid) else {
@@ -401,7 +430,7 @@ fn check_simulation(label: &str, m: &Model, fx: &Fixture) -> usize {
         "energy",
         Arr::vector(&[e0]),
         Arr::vector(&[sim.energy0]),
-        TOL,
+        TOL_ENERGY,
     );
     let mut step = 0usize;
     for (i, &t) in sim.record_times.iter().enumerate() {
@@ -417,15 +446,27 @@ fn check_simulation(label: &str, m: &Model, fx: &Fixture) -> usize {
             step += 1;
         }
         let at = format!("simulation t={t}");
-        rep.close(&at, "q", Arr::vector(&q), Arr::vector(&sim.q[i]), TOL);
-        rep.close(&at, "qd", Arr::vector(&qd), Arr::vector(&sim.qd[i]), TOL);
+        rep.close(
+            &at,
+            "q",
+            Arr::vector(&q),
+            Arr::vector(&sim.q[i]),
+            TOL_SIMULATION,
+        );
+        rep.close(
+            &at,
+            "qd",
+            Arr::vector(&qd),
+            Arr::vector(&sim.qd[i]),
+            TOL_SIMULATION,
+        );
         let e = total(&mut d, &q, &qd);
         rep.close(
             &at,
             "energy",
             Arr::vector(&[e]),
             Arr::vector(&[sim.energy[i]]),
-            TOL,
+            TOL_ENERGY,
         );
     }
     assert_eq!(step, sim.steps, "{label}: steps");
@@ -532,4 +573,35 @@ fn normwise_check_has_the_documented_threshold() {
         "{}",
         rep.failures[0]
     );
+}
+
+/// The tight tolerances bite: an error just above `TOL_KINEMATICS` fails,
+/// one just below passes (at the scale of 1).
+#[test]
+fn the_tight_tolerances_reject_an_error_just_above_them() {
+    let mut rep = Report::new("tight");
+    rep.close(
+        "s",
+        "below",
+        Arr::vector(&[1.0 + 0.5e-14]),
+        Arr::vector(&[1.0]),
+        TOL_KINEMATICS,
+    );
+    rep.close(
+        "s",
+        "above",
+        Arr::vector(&[1.0 + 2e-14]),
+        Arr::vector(&[1.0]),
+        TOL_KINEMATICS,
+    );
+    rep.close(
+        "s",
+        "aba",
+        Arr::vector(&[0.5 + 3e-12]),
+        Arr::vector(&[0.5]),
+        TOL_ABA,
+    );
+    assert_eq!(rep.failures.len(), 2, "{:?}", rep.failures);
+    assert!(rep.failures[0].contains("above"), "{}", rep.failures[0]);
+    assert!(rep.failures[1].contains("aba"), "{}", rep.failures[1]);
 }
