@@ -12,7 +12,8 @@
 //!   experiment file is refused, naming both sides;
 //! - two clients: the second is refused; the first killed (SIGKILL): safe
 //!   mode, and a new client re-attaches and resumes control;
-//! - SIGINT to the Python client while it waits: STOP, both exit 0.
+//! - SIGINT or SIGTERM to the Python client while it waits: STOP, both
+//!   exit 0.
 //!
 //! The Python side runs in the venv that `tools/test.sh` makes
 //! (`tools/client_venv.sh`: `pip install ./python pin`) or the interpreter
@@ -261,16 +262,15 @@ fn python_client_runs_2_s_realtime_at_1_khz_with_a_complete_log() {
     assert_eq!(rec["controller"]["dropped"], 0, "{rec}");
 }
 
-/// Ctrl-C to the Python example client (SIGINT to its PID) while it blocks
+/// SIGINT (Ctrl-C) or SIGTERM to the Python example client while it blocks
 /// in iceoryx2's listener wait, which the bindings end with
 /// `ListenerWaitError('InterruptSignal')` before Python's handler runs: the
 /// client sends STOP and exits 0, and the plant ends the run early, marked
 /// interrupted, with exit 0 (issue 23 item 10).
-#[test]
-fn sigint_to_the_python_client_sends_stop_and_both_exit_0() {
+fn signal_to_the_python_client_sends_stop_and_both_exit_0(signal: i32, tag: &str) {
     let _g = serial();
-    let dir = scratch_dir("ext-pysigint");
-    let (cfg, name) = experiment_copy(&dir, CONFIG, "pysigint", NO_WATCHDOG);
+    let dir = scratch_dir(&format!("ext-py{tag}"));
+    let (cfg, name) = experiment_copy(&dir, CONFIG, &format!("py{tag}"), NO_WATCHDOG);
     let run = spawn(&mut run_cmd(
         &cfg,
         &dir,
@@ -294,7 +294,7 @@ fn sigint_to_the_python_client_sends_stop_and_both_exit_0() {
     let probe = StateProbe::attach(&name);
     probe.wait_for("control past tick 300", |s| s.seq > 300 && !in_safe_mode(s));
     // SAFETY: kill(2) on our own child.
-    assert_eq!(unsafe { libc::kill(c.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(unsafe { libc::kill(c.id() as i32, signal) }, 0);
     let co = finish(c, Duration::from_secs(20), "the interrupted Python client");
     let ro = finish(run, Duration::from_secs(20), "run");
     assert!(co.status.success(), "client: {}", text(&co));
@@ -319,6 +319,16 @@ fn sigint_to_the_python_client_sends_stop_and_both_exit_0() {
         ticks > 300 && ticks < 60_000,
         "stopped early: {ticks} ticks"
     );
+}
+
+#[test]
+fn sigint_to_the_python_client_sends_stop_and_both_exit_0() {
+    signal_to_the_python_client_sends_stop_and_both_exit_0(libc::SIGINT, "sigint");
+}
+
+#[test]
+fn sigterm_to_the_python_client_sends_stop_and_both_exit_0() {
+    signal_to_the_python_client_sends_stop_and_both_exit_0(libc::SIGTERM, "sigterm");
 }
 
 #[test]

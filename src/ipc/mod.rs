@@ -21,26 +21,54 @@
 //! The plant is the clock master: it publishes state `k` at its tick `k`;
 //! the controller answers with a command whose `answers_seq = k`.
 //!
-//! ```no_run
-//! use torqueloop::ipc::{Endpoint, WaitOutcome, CommandMsg};
+//! ```
+//! use torqueloop::ipc::{CommandMsg, Endpoint, StateMsg, WaitOutcome, state_flags};
 //! use torqueloop::rt::{WaitStrategy, now_ns};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! // controller process
-//! let ep = Endpoint::builder("demo").node_name("controller").create()?;
+//! // One experiment name per run, so two runs never meet in shared memory.
+//! let exp = format!("ipc_doc_{}", std::process::id());
+//! // The plant (another process in real life): states 0, 1, 2, the last FINAL,
+//! // each published after the answer to the one before.
+//! let plant = std::thread::spawn({
+//!     let exp = exp.clone();
+//!     move || -> Result<Vec<f64>, torqueloop::ipc::IpcError> {
+//!         let ep = Endpoint::builder(&exp).node_name("plant").create()?;
+//!         let (states, commands) = ep.plant_ports()?;
+//!         let mut applied = Vec::new();
+//!         for k in 0..3u64 {
+//!             let mut s = StateMsg::with_dof(2).expect("2 ≤ MAX_DOF");
+//!             s.seq = k;
+//!             if k == 2 {
+//!                 s.set_flags(state_flags::FINAL);
+//!             }
+//!             states.publish_now(&s)?;
+//!             if let WaitOutcome::Received(c) =
+//!                 commands.wait_for_answer_timeout(k, WaitStrategy::Event, 5_000_000_000)
+//!             {
+//!                 applied.push(c.tau()[0]);
+//!             }
+//!         }
+//!         Ok(applied)
+//!     }
+//! });
+//!
+//! // The controller process: answer every state until the final one.
+//! let ep = Endpoint::builder(&exp).node_name("controller").create()?;
 //! let (states, commands) = ep.controller_ports()?;
 //! loop {
-//!     match states.wait_timeout(WaitStrategy::Event, 1_000_000_000) {
+//!     match states.wait_timeout(WaitStrategy::Event, 5_000_000_000) {
 //!         WaitOutcome::Received(s) => {
 //!             let mut cmd = CommandMsg::answering(&s, now_ns());
-//!             // ... compute cmd.tau ...
+//!             cmd.set_tau(&[-(s.seq as f64), 0.0])?; // ... compute the torques ...
 //!             commands.publish_now(&cmd)?;
 //!             if s.is_final() { break; }
 //!         }
-//!         WaitOutcome::Timeout => continue,
+//!         WaitOutcome::Timeout => panic!("no state within 5 s"),
 //!         WaitOutcome::Terminated => break,
 //!     }
 //! }
+//! assert_eq!(plant.join().unwrap()?, [0.0, -1.0, -2.0]);
 //! # Ok(())
 //! # }
 //! ```
