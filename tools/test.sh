@@ -38,8 +38,10 @@ if [ "$have_python" = 0 ]; then
 fi
 # The Python client's own tests; pytest exits 5 when it collected nothing,
 # which is a failure here, not a pass.
+target_dir="${CARGO_TARGET_DIR:-target}"
+case "$target_dir" in /*) ;; *) target_dir="$PWD/$target_dir" ;; esac
 rc=0
-TORQUELOOP_BIN="$PWD/${CARGO_TARGET_DIR:-target}/debug/torqueloop" \
+TORQUELOOP_BIN="$target_dir/debug/torqueloop" \
     "$TORQUELOOP_CLIENT_PYTHON" -m pytest python/tests -q -rs || rc=$?
 if [ "$rc" = 5 ]; then
     echo "tools/test.sh: pytest collected no tests in python/tests" >&2
