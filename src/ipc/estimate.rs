@@ -11,17 +11,14 @@
 //! controller's [`ControllerRecord`](super::ControllerRecord) keeps its
 //! size for the laws without an estimate. Only a controller whose law has
 //! an estimate opens the service for publishing; the recorder always
-//! subscribes.
+//! subscribes (a [`LogSubscriber`](super::telemetry::LogSubscriber) of
+//! [`EstimateRecord`]s).
 
-use iceoryx2::node::Node;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use super::error::IpcError;
 use super::messages::{MAX_DOF, Peer};
-use super::names::{ServiceNames, Svc};
-use super::telemetry::{BATCH, LogAck, LogRecord, SUBSCRIBER_BUFFER, open_log_service};
+use super::names::ServiceNames;
+use super::telemetry::records::{BATCH, LogAck, LogRecord};
 
 /// Estimated parameters a record holds: 10 inertial parameters for each of
 /// up to [`MAX_DOF`] bodies.
@@ -151,28 +148,6 @@ impl LogRecord for EstimateRecord {
             &mut ack.estimate_records,
             &mut ack.estimate_reports,
         )
-    }
-}
-
-/// The recorder's subscriber on `log/estimate` (with its service).
-pub(super) struct EstimateSubscriber {
-    _service: PubSubFactory<Svc, EstimateBatch, ()>,
-    pub(super) sub: Subscriber<Svc, EstimateBatch, ()>,
-}
-
-impl EstimateSubscriber {
-    pub(super) fn create(node: &Node<Svc>, names: &ServiceNames) -> Result<Self, IpcError> {
-        let service =
-            open_log_service::<EstimateBatch>(node, &names.log_estimate, SUBSCRIBER_BUFFER)?;
-        let sub = service
-            .subscriber_builder()
-            .buffer_size(SUBSCRIBER_BUFFER)
-            .create()
-            .map_err(|e| IpcError::setup(format!("subscriber on {}", names.log_estimate), e))?;
-        Ok(Self {
-            _service: service,
-            sub,
-        })
     }
 }
 
