@@ -2,7 +2,7 @@
 //! `log::tracking` (tracking error, Cartesian error, effort limits) and
 //! `log::markers` (`/scene/markers`), fed from each state and command.
 
-use super::{RecordError, Recorder};
+use super::error::RecordError;
 use crate::config::Experiment;
 use crate::ipc::telemetry::{ControllerRecord, PlantRecord};
 use crate::log::writer::{LogError, McapLog};
@@ -43,17 +43,36 @@ pub(super) fn topics<W: std::io::Write + std::io::Seek>(
     Ok((tracking, markers))
 }
 
-impl Recorder {
+/// The live view's panels as the recorder feeds them: `log::tracking`
+/// and `log::markers`.
+pub(super) struct ViewTopics {
+    /// Tracking error, Cartesian error, effort limits (`log::tracking`).
+    pub(super) tracking: crate::log::tracking::TrackingLog,
+    /// `/scene/markers` (`log::markers`).
+    pub(super) markers: crate::log::markers::SceneMarkers,
+}
+
+impl ViewTopics {
+    /// The topics of `exp`, registered on `log` (see [`topics`]).
+    pub(super) fn create<W: std::io::Write + std::io::Seek>(
+        exp: &Experiment,
+        model: &Model,
+        log: &mut McapLog<W>,
+    ) -> Result<Self, LogError> {
+        let (tracking, markers) = topics(exp, model, log)?;
+        Ok(Self { tracking, markers })
+    }
+
     /// A state for `log::tracking` and `log::markers` (`ee`: the FK
     /// position of its q).
-    pub(super) fn view_state(
+    pub(super) fn state<W: std::io::Write + std::io::Seek>(
         &mut self,
+        log: &mut McapLog<W>,
         rec: &PlantRecord,
         ee: Option<[f64; 3]>,
     ) -> Result<(), RecordError> {
         let s = &rec.state;
         let (seq, last, t) = (s.seq, s.is_final(), s.t_pub_ns);
-        let log = &mut self.log;
         self.tracking.state(log, seq, last, s.q(), s.qd(), ee, t)?;
         if let Some(p) = ee {
             self.markers
@@ -63,8 +82,12 @@ impl Recorder {
     }
 
     /// A command for `log::tracking` and `log::markers`.
-    pub(super) fn view_command(&mut self, rec: &ControllerRecord) -> Result<(), RecordError> {
-        self.tracking.command(&mut self.log, &rec.cmd)?;
+    pub(super) fn command<W: std::io::Write + std::io::Seek>(
+        &mut self,
+        log: &mut McapLog<W>,
+        rec: &ControllerRecord,
+    ) -> Result<(), RecordError> {
+        self.tracking.command(log, &rec.cmd)?;
         if let Some((x, _)) = rec.cmd.cartesian() {
             self.markers.target(x);
         }
