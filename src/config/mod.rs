@@ -203,7 +203,7 @@ impl Experiment {
         let plant = raw.plant.options();
         plant.validate(period).map_err(src.in_section("plant"))?;
         let payload = raw.plant.payload;
-        let (plant_model, controller_model) = models::build(
+        let (mut plant_model, mut controller_model) = models::build(
             &x.robot,
             payload.as_ref(),
             &raw.controller_model,
@@ -211,6 +211,14 @@ impl Experiment {
             &x.q0,
             &src,
         )?;
+        // Both models carry the plant's friction law: compensation and the
+        // observer then cancel exactly the friction the plant applies.
+        let shape = crate::model::FrictionShape {
+            smoothing: plant.friction.smoothing,
+            stribeck_velocity: plant.friction.stribeck_velocity,
+        };
+        plant_model.friction_shape = shape;
+        controller_model.friction_shape = shape;
         let trajectory = TrajectorySection::validate(raw.trajectory)
             .map_err(|m| src.invalid(&["trajectory"], m))?;
         let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
@@ -382,6 +390,72 @@ type = "hold"
     fn load(text: &str) -> Result<Experiment, ConfigError> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/test_experiment.toml");
         Experiment::from_str(text, &path, &Overrides::default())
+    }
+
+    /// `[plant.friction]` with a non-default shape: the plant applies it,
+    /// and an exact controller model compensates exactly that friction
+    /// (to 1e-12), not the default plant's.
+    #[test]
+    fn friction_compensation_has_the_plant_friction_shape() {
+        use crate::control::ControlOutput;
+        use crate::dynamics::friction::joint_friction;
+        let text = r#"[experiment]
+name = "t"
+robot = "robots/ur5.toml"
+rate_hz = 1000.0
+duration = 1.0
+clock = "lockstep"
+
+[plant.friction]
+smoothing = 0.05
+stribeck_velocity = 0.37
+
+[controller]
+law = "pd_gravity"
+kp = 100.0
+
+[trajectory.joint]
+type = "hold"
+"#;
+        let e = load(text).unwrap_or_else(|e| panic!("{e}"));
+        let shape = crate::model::FrictionShape {
+            smoothing: 0.05,
+            stribeck_velocity: 0.37,
+        };
+        assert_eq!(e.plant_model.friction_shape, shape);
+        assert_eq!(e.controller_model.friction_shape, shape);
+        // the default shape is the default plant's
+        let d = crate::sim::PlantFriction::default();
+        assert_eq!(
+            crate::model::FrictionShape::default(),
+            crate::model::FrictionShape {
+                smoothing: d.smoothing,
+                stribeck_velocity: d.stribeck_velocity
+            }
+        );
+        let n = e.plant_model.dof();
+        let mut frictionless = e.clone();
+        frictionless.controller_model = e.controller_model.clone().without_friction();
+        let mut a = e.build_controller().unwrap();
+        let mut b = frictionless.build_controller().unwrap();
+        let q = e.q0.clone();
+        let qd: Vec<f64> = (0..n).map(|i| 0.05 + 0.04 * i as f64).collect();
+        let (mut oa, mut ob) = (ControlOutput::new(n), ControlOutput::new(n));
+        a.compute(0.0, &q, &qd, &mut oa);
+        b.compute(0.0, &q, &qd, &mut ob);
+        let fr = &e.plant.friction;
+        for i in 0..n {
+            let f = &e.plant_model.joints[i].friction;
+            // what the plant subtracts (sim::Plant's external torque)
+            let plant = joint_friction(f, qd[i], fr.smoothing, fr.stribeck_velocity);
+            let default = joint_friction(f, qd[i], d.smoothing, d.stribeck_velocity);
+            assert!(
+                (plant - default).abs() > 1e-3,
+                "joint {i}: the shapes must differ"
+            );
+            let comp = oa.tau[i] - ob.tau[i];
+            assert!((comp - plant).abs() < 1e-12, "joint {i}: {comp} vs {plant}");
+        }
     }
 
     #[test]

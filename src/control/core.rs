@@ -5,7 +5,6 @@
 use crate::dynamics::friction::joint_friction;
 use crate::dynamics::{Data, OpSpaceBlock, ReferenceFrame, frame_jacobian, manipulability};
 use crate::model::Model;
-use crate::sim::PlantFriction;
 use crate::trajectory::{CartesianReference, CartesianTrajectory};
 
 use super::ControlError;
@@ -102,11 +101,11 @@ impl Common {
 
     /// Adds friction compensation `τ_f(q̇)` from the controller's model
     /// (zero when the model has no friction, e.g. `[controller_model]
-    /// friction = false`), with the same smooth Coulomb/Stribeck shape as
-    /// the default plant ([`PlantFriction::default`]), so an exact model
-    /// cancels the plant's friction.
+    /// friction = false`), with the model's smooth Coulomb/Stribeck shape
+    /// ([`crate::model::FrictionShape`]: the experiment's `[plant.friction]`
+    /// one), so an exact model cancels the plant's friction.
     pub fn add_friction_compensation(&self, qd: &[f64], tau: &mut nalgebra::DVector<f64>) {
-        let shape = PlantFriction::default();
+        let shape = self.model.friction_shape;
         for (i, j) in self.model.joints.iter().enumerate() {
             if !j.friction.is_zero() {
                 tau[i] +=

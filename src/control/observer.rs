@@ -69,7 +69,6 @@ use crate::dynamics::friction::joint_friction;
 use crate::dynamics::kinematics::{world_kinematics, world_motion_pass};
 use crate::dynamics::spatial::{Force, Motion};
 use crate::model::Model;
-use crate::sim::PlantFriction;
 
 /// Default observer gain `K_O` [1/s] (time constant 20 ms).
 pub const DEFAULT_OBSERVER_GAIN: f64 = 50.0;
@@ -267,7 +266,7 @@ impl MomentumObserver {
                 self.gf[p] += gf;
             }
         }
-        let shape = PlantFriction::default();
+        let shape = m.friction_shape;
         for (i, j) in m.joints.iter().enumerate() {
             if !j.friction.is_zero() {
                 self.beta[i] -=
@@ -345,6 +344,43 @@ mod tests {
         let r = obs.estimate();
         for i in 0..2 {
             assert!((r[i] - ext[i]).abs() < 1e-4, "{r}");
+        }
+    }
+
+    /// `β` subtracts the friction of the model's own shape (the
+    /// experiment's `[plant.friction]`), not the default plant's.
+    #[test]
+    fn the_friction_term_has_the_model_shape() {
+        let mut m = test_models::planar2r();
+        for j in &mut m.joints {
+            j.friction = crate::model::Friction {
+                viscous: 0.3,
+                coulomb: 0.8,
+                static_coulomb: 1.1,
+            };
+        }
+        m.friction_shape = crate::model::FrictionShape {
+            smoothing: 0.05,
+            stribeck_velocity: 0.37,
+        };
+        let k = DVector::from_element(2, 10.0);
+        let mut with = MomentumObserver::new(m.clone(), k.clone());
+        let mut without = MomentumObserver::new(m.clone().without_friction(), k);
+        let (q, qd) = ([0.4, 0.9], [0.21, -0.33]);
+        with.momentum_terms(&q, &qd);
+        without.momentum_terms(&q, &qd);
+        for i in 0..2 {
+            let f = joint_friction(&m.joints[i].friction, qd[i], 0.05, 0.37);
+            let default = crate::model::FrictionShape::default();
+            let f0 = joint_friction(
+                &m.joints[i].friction,
+                qd[i],
+                default.smoothing,
+                default.stribeck_velocity,
+            );
+            assert!((f - f0).abs() > 1e-3, "the shapes must differ here");
+            let got = without.beta[i] - with.beta[i];
+            assert!((got - f).abs() < 1e-12, "joint {i}: {got} vs {f}");
         }
     }
 

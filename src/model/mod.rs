@@ -81,6 +81,30 @@ impl Friction {
     }
 }
 
+/// How the joints' [`Friction`] coefficients become a torque: the velocity
+/// scale `ε` of the smooth sign and the Stribeck velocity `v_s`
+/// ([`crate::dynamics::friction::joint_friction`]). A description file does
+/// not give it: an experiment sets its `[plant.friction]` shape on both the
+/// plant's and the controller's model, so that friction compensation, the
+/// momentum observer and identification use the plant's own friction law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrictionShape {
+    /// `ε` [rad/s or m/s] of `tanh(q̇/ε)`; 0: the discontinuous sign.
+    pub smoothing: f64,
+    /// `v_s` [rad/s or m/s]; 0: no Stribeck rise.
+    pub stribeck_velocity: f64,
+}
+
+impl Default for FrictionShape {
+    /// The default plant's (`sim::PlantFriction::default()`).
+    fn default() -> Self {
+        Self {
+            smoothing: 0.02,
+            stribeck_velocity: 0.1,
+        }
+    }
+}
+
 /// One moving joint of the tree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Joint {
@@ -180,6 +204,9 @@ pub struct Model {
     pub gravity: Vector3<f64>,
     /// Index into `frames` of the end-effector frame.
     pub ee_frame: usize,
+    /// How the joints' friction coefficients become a torque (the default
+    /// plant's unless an experiment sets its own).
+    pub friction_shape: FrictionShape,
 }
 
 /// Gravity used when a description does not say (URDF cannot).
@@ -542,6 +569,7 @@ impl ModelBuilder {
             frames: self.frames,
             gravity,
             ee_frame,
+            friction_shape: FrictionShape::default(),
         })
     }
 }
