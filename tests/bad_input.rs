@@ -502,18 +502,34 @@ fn cases() -> Vec<Case> {
             &["from 1 to 99"],
         ),
         // ---- output
+        // (an unwritable path: the `--out` case below; the file's `out` is
+        // relative to its directory)
         exp(
-            "unwritable output path",
+            "absolute output path in the file",
             exp_with(
                 "clock = \"lockstep\"",
                 "clock = \"lockstep\"\nout = \"/proc/nope/x.mcap\"",
             ),
             Some("out ="),
             "experiment.out",
-            &[
-                "cannot create /proc/nope/x.mcap",
-                "cannot create a file in /proc",
-            ],
+            &["\"/proc/nope/x.mcap\" is an absolute path", "give --out"],
+        ),
+        exp(
+            "output path that climbs out of the directory",
+            exp_with(
+                "clock = \"lockstep\"",
+                "clock = \"lockstep\"\nout = \"runs/../../x.mcap\"",
+            ),
+            Some("out ="),
+            "experiment.out",
+            &["climbs out of the experiment's directory with `..`"],
+        ),
+        exp(
+            "a duration of 1e300 s",
+            exp_with("duration = 0.01", "duration = 1e300"),
+            Some("duration ="),
+            "experiment.duration",
+            &["1e300 s is longer than the longest run, 1000000 s"],
         ),
         exp(
             "output path under a file",
@@ -887,7 +903,16 @@ fn cases() -> Vec<Case> {
         "--out unwritable",
         vec!["run", "{dir}/exp.toml", "--out", "/proc/nope/x.mcap"],
         "--out",
-        &["cannot create a file in /proc"],
+        &[
+            "cannot create /proc/nope/x.mcap",
+            "cannot create a file in /proc",
+        ],
+    ));
+    c.push(flag(
+        "--duration of 1e300 s",
+        vec!["run", "{dir}/exp.toml", "--duration", "1e300"],
+        "--duration",
+        &["longer than the longest run"],
     ));
     c.push(flag(
         "plant --config with --out under a file",
@@ -1122,4 +1147,151 @@ fn every_bad_input_exits_2_with_one_located_message() {
         cases.len(),
         failures.join("\n")
     );
+}
+
+/// The one `torqueloop: error: ` line of a failed command (exit 2).
+fn one_error(args: &[String]) -> String {
+    let (code, stderr) = run(args);
+    assert_eq!(code, Some(2), "{args:?}: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(
+        lines.len() == 1 && lines[0].starts_with("torqueloop: error: "),
+        "{args:?}: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Issue 23 item 5: a non-UTF-8 experiment names the line, the key and the
+/// byte offset; a config above 4 MiB (experiment or robot file) is refused
+/// before it is parsed.
+#[test]
+fn non_utf8_and_oversized_configs_are_located_and_refused() {
+    let dir = case_dir(9000);
+    let exp = dir.join("exp.toml");
+    let mut bytes = EXP.replace("NAME", "latin1").into_bytes();
+    let at = EXP.find("\"NAME\"").unwrap() + 1;
+    bytes.splice(at..at, [b'c', b'a', b'f', 0xe9]);
+    std::fs::write(&exp, &bytes).unwrap();
+    let e = one_error(&["run".into(), s(&exp)]);
+    assert!(
+        e.contains(&format!("{}:2: experiment.name: not UTF-8 text", s(&exp))),
+        "{e}"
+    );
+    assert!(e.contains(&format!("byte offset {}", at + 3)), "{e}");
+
+    // 4 MiB + 1 byte: refused by its size, whatever it holds
+    let cap = 4usize << 20;
+    let mut big = EXP.replace("NAME", "big");
+    big.push_str(&"#".repeat(cap + 1 - big.len()));
+    std::fs::write(&exp, &big).unwrap();
+    let e = one_error(&["run".into(), s(&exp)]);
+    assert!(
+        e.contains(&s(&exp)) && e.contains("experiment files are at most 4194304 bytes"),
+        "{e}"
+    );
+    // a robot file as large, named by the experiment
+    let robot = std::fs::read_to_string(dir.join("robots/planar2r.toml")).unwrap();
+    let padded = format!("{robot}{}", "#".repeat(cap));
+    std::fs::write(dir.join("robots/big.toml"), padded).unwrap();
+    std::fs::write(
+        &exp,
+        EXP.replace("NAME", "bigrobot")
+            .replace("robots/planar2r.toml", "robots/big.toml"),
+    )
+    .unwrap();
+    let e = one_error(&["run".into(), s(&exp)]);
+    assert!(
+        e.contains(&format!("{}:3: experiment.robot", s(&exp)))
+            && e.contains("robot and experiment files are at most 4194304 bytes"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 23 item 5: `analyze` and `identify` of a FIFO refuse it (exit 2)
+/// instead of waiting for a writer forever (`run` kills a command after
+/// 60 s: a hang fails the test).
+#[test]
+fn analyze_and_identify_refuse_a_fifo() {
+    let dir = case_dir(9001);
+    let fifo = dir.join("run.mcap");
+    let made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo (coreutils) runs");
+    assert!(made.success(), "mkfifo {}", fifo.display());
+    for cmd in ["analyze", "identify"] {
+        let e = one_error(&[cmd.into(), s(&fifo)]);
+        assert!(
+            e.contains(&s(&fifo)) && e.contains("is not a regular file"),
+            "{cmd}: {e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 23 item 5: the log is never written through a planted symlink
+/// nor over an existing file (exit 2 with the path, before anything
+/// runs); `--force` replaces either (the symlink itself, not its target);
+/// `--out DIR` takes a new name in DIR.
+#[test]
+fn the_log_is_never_written_through_a_symlink_or_over_a_file() {
+    let dir = case_dir(9002);
+    let exp = dir.join("exp.toml");
+    let name = format!("bad_input_{}_log", std::process::id());
+    std::fs::write(&exp, EXP.replace("NAME", &name)).unwrap();
+    let target = dir.join("precious");
+    std::fs::write(&target, "keep me").unwrap();
+    let link = dir.join("link.mcap");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let file = dir.join("old.mcap");
+    std::fs::write(&file, "old log").unwrap();
+    let args = |out: &Path, force: bool| {
+        let mut a = vec!["run".to_string(), s(&exp), "--out".into(), s(out)];
+        if force {
+            a.push("--force".into());
+        }
+        a
+    };
+    for out in [&link, &file] {
+        let e = one_error(&args(out, false));
+        assert!(
+            e.contains(&format!("the log {} exists", s(out))) && e.contains("--force"),
+            "{e}"
+        );
+    }
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep me");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "old log");
+    // nothing ran: no experiment service was created, no log written
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+
+    for out in [&link, &file] {
+        let (code, stderr) = run(&args(out, true));
+        assert_eq!(code, Some(0), "{stderr}");
+        let meta = std::fs::symlink_metadata(out).unwrap();
+        assert!(meta.is_file(), "{} is a new regular file", out.display());
+        let log = std::fs::read(out).unwrap();
+        assert!(log.starts_with(b"\x89MCAP"), "{} is a log", out.display());
+    }
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep me");
+
+    // --out DIR: <experiment>.mcap, then a new <experiment>-2.mcap
+    let runs = dir.join("runs");
+    std::fs::create_dir_all(&runs).unwrap();
+    for want in [format!("{name}.mcap"), format!("{name}-2.mcap")] {
+        let (code, stderr) = run(&args(&runs, false));
+        assert_eq!(code, Some(0), "{stderr}");
+        assert!(runs.join(&want).is_file(), "{want}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -425,3 +425,165 @@ fn identify_refuses_a_log_without_joint_torques() {
     );
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Records `configs/<file>` in process with its path *relative* to the
+/// working directory (the package root under `cargo test`), as a user in
+/// the repository would: the log then records a relative robot path.
+fn record_relative(file: &str, duration: f64, out: &std::path::Path) {
+    let rel = std::path::Path::new("configs").join(file);
+    assert!(
+        rel.is_file(),
+        "run from the package root: {}",
+        rel.display()
+    );
+    let over = Overrides {
+        clock: Some(ClockMode::Lockstep),
+        duration: Some(duration),
+        ..Overrides::default()
+    };
+    let exp = Experiment::load(&rel, &over).unwrap_or_else(|e| panic!("{e}"));
+    assert!(exp.robot_path.is_relative(), "{}", exp.robot_path.display());
+    torqueloop::process::recorder::record_lockstep_in_process(&exp, out, 0.0)
+        .unwrap_or_else(|e| panic!("{e}"));
+}
+
+fn torqueloop_in(dir: &std::path::Path, args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_torqueloop"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("torqueloop runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Issue 23 item 7: the robot of a log that recorded a relative robot path
+/// is found from any directory (the log attaches it); `--model` of another
+/// robot with the same DOF is refused; a log cut in half says so.
+#[test]
+fn identify_checks_the_robot_and_reports_a_truncated_log() {
+    let dir = tempdir("robot");
+    let log = dir.join("planar.mcap");
+    record_relative("planar2r_excitation.toml", 3.0, &log);
+    let elsewhere = tempdir("elsewhere");
+    let (code, out, err) =
+        torqueloop_in(&elsewhere, &["identify", log.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0, "{out}\n{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    assert_eq!(v["rank"], 6, "{v}");
+    assert!(v["model"].as_str().unwrap().contains("attached"), "{v}");
+    assert!(v["truncated"].is_null(), "{v}");
+    assert!(!err.contains("warning"), "{err}");
+
+    // a UR5 run identified with the Puma (6 joints both): refused
+    let ur5 = dir.join("ur5.mcap");
+    record_relative("ur5_cartesian_pd.toml", 0.2, &ur5);
+    let puma = common::repo_path("configs/robots/puma560.toml");
+    let (code, _, err) = torqueloop(&[
+        "identify",
+        ur5.to_str().unwrap(),
+        "--model",
+        puma.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("is not the robot of this run") && err.contains("shoulder_pan_joint"),
+        "{err}"
+    );
+    // the run's own robot file is accepted (same joints)
+    let (code, _, err) = torqueloop(&[
+        "identify",
+        ur5.to_str().unwrap(),
+        "--model",
+        common::repo_path("configs/robots/ur5.toml")
+            .to_str()
+            .unwrap(),
+        "--json",
+    ]);
+    assert_ne!(code, 2, "{err}");
+    assert!(!err.contains("not the robot"), "{err}");
+
+    // the first half of a log written in small chunks: identified from
+    // what is there, with a warning and "truncated" in the JSON
+    let chunked = dir.join("chunked.mcap");
+    write_chunked_log(&chunked);
+    let bytes = std::fs::read(&chunked).unwrap();
+    let half = dir.join("half.mcap");
+    std::fs::write(&half, &bytes[..bytes.len() / 2]).unwrap();
+    let robot = common::repo_path("configs/robots/planar2r.toml");
+    let model = robot.to_str().unwrap();
+    let (code, _, err) = torqueloop(&["identify", chunked.to_str().unwrap(), "--model", model]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("incomplete"), "{err}");
+    let (code, out, err) = torqueloop(&[
+        "identify",
+        half.to_str().unwrap(),
+        "--model",
+        model,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("the log is incomplete"), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    assert!(v["truncated"].is_string(), "{v}");
+    std::fs::remove_dir_all(dir).ok();
+    std::fs::remove_dir_all(elsewhere).ok();
+}
+
+/// A finalized log of the planar excitation's `/joint_states` (2 s) in
+/// chunks of about 16 kB.
+fn write_chunked_log(path: &std::path::Path) {
+    use torqueloop::log::ros::{self, Header, JointState, Time};
+    let mut exp = experiment("planar2r_excitation.toml");
+    exp.ticks = 2000;
+    let (q, qd, tau) = log(&exp);
+    let mut w = mcap::WriteOptions::new()
+        .profile(ros::PROFILE)
+        .chunk_size(Some(16 << 10))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+    let (name, def) = ros::schemas()
+        .into_iter()
+        .find(|(n, _)| *n == JointState::NAME)
+        .unwrap();
+    let sid = w
+        .add_schema(name, ros::SCHEMA_ENCODING, def.as_bytes())
+        .unwrap();
+    let ch = w
+        .add_channel(
+            sid,
+            ros::TOPIC_JOINT_STATES,
+            ros::MESSAGE_ENCODING,
+            &std::collections::BTreeMap::new(),
+        )
+        .unwrap();
+    for k in 0..q.nrows() {
+        let t = k as u64 * exp.period_ns;
+        // the effort of state k is the torque that led to it
+        let effort = if k == 0 { 0 } else { k - 1 };
+        let js = JointState {
+            header: Header {
+                stamp: Time::from_ns(t),
+                frame_id: String::new(),
+            },
+            name: vec!["joint1".into(), "joint2".into()],
+            position: q.row(k).iter().copied().collect(),
+            velocity: qd.row(k).iter().copied().collect(),
+            effort: tau.row(effort).iter().copied().collect(),
+        };
+        let h = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: k as u32,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, &ros::encode(&js).unwrap())
+            .unwrap();
+    }
+    w.finish().unwrap();
+}

@@ -31,7 +31,7 @@ fi
 
 echo "== 1. excitation run -> $OUT/excitation.mcap"
 "$TORQUELOOP" run configs/panda_payload_excitation.toml --clock lockstep \
-    --out "$OUT/excitation.mcap"
+    --out "$OUT/excitation.mcap" --force
 echo "== 2. identify -> $PAYLOAD"
 "$TORQUELOOP" identify "$OUT/excitation.mcap" --payload-of panda_link8 \
     --out "$PAYLOAD"
@@ -41,7 +41,7 @@ if [[ "$PAYLOAD" != configs/identified/panda_payload.toml ]]; then
 fi
 echo "== 3. computed torque with the identified payload, the unknown one, the exact one"
 for exp in panda_payload_identified panda_payload_mismatch panda_joint_ct_exact; do
-    "$TORQUELOOP" run "configs/$exp.toml" --clock lockstep --out "$OUT/$exp.mcap" >/dev/null
+    "$TORQUELOOP" run "configs/$exp.toml" --clock lockstep --out "$OUT/$exp.mcap" --force >/dev/null
     "$TORQUELOOP" analyze "$OUT/$exp.mcap" --json |
         python3 -c 'import json, sys
 r = json.load(sys.stdin)

@@ -32,6 +32,7 @@
 pub mod compare;
 pub mod contact;
 pub mod estimates;
+pub mod identification;
 pub mod limits;
 pub mod observer;
 pub mod plots;
@@ -168,6 +169,8 @@ impl AnalysisError {
                         | std::io::ErrorKind::PermissionDenied
                         | std::io::ErrorKind::IsADirectory
                         | std::io::ErrorKind::InvalidData
+                        // a FIFO, device or socket (model::open_regular)
+                        | std::io::ErrorKind::InvalidInput
                 ),
             },
             Self::NoExpectedChannels { .. } | Self::BadOption(_) => true,

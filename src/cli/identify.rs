@@ -3,17 +3,20 @@
 //! identification of inertial parameters from a recorded run
 //! ([`crate::dynamics::identification`]).
 //!
-//! The log's `/joint_states` give `q`, `q̇` and the applied torque `τ`
-//! (effort, after saturation) of every plant tick — the effort of state
-//! `k+1` is the torque held over `[t_k, t_k+1]`; consecutive ticks form
-//! these intervals, and `q̈` comes from the
-//! midpoint Savitzky–Golay differentiator of half-width `M` (default 2:
-//! 4 velocity samples). A gap in the ticks (messages lost by the recorder)
-//! starts a new segment. The robot is the log's `robot_file` (metadata
-//! `torqueloop.run`) unless `--model` names one; when the run's plant had
-//! joint friction (the attached experiment file's `[plant.friction]
-//! enabled`, default on), the model's friction with the plant's default
-//! shape is subtracted from `τ` first — friction is not identified.
+//! The samples, the run's friction and its robot come from the log
+//! ([`crate::analysis::identification`]): `q`, `q̇` and the applied `τ` of
+//! every plant tick, `q̈` from the midpoint Savitzky–Golay differentiator
+//! of half-width `M` (default 2: 4 velocity samples), a gap in the ticks
+//! starting a new segment. The robot is the robot file the log attaches
+//! (loaded from the log, so any directory works), or `--model`, which must
+//! be the run's robot: its joints must be the logged plant model's (else
+//! exit 2); other parameters may differ (that is what identification
+//! finds; the plant's model also carries a payload), which a note on
+//! stderr says. When the run's plant had joint friction (the attached
+//! experiment file's `[plant.friction] enabled`, default on), the model's
+//! friction with the run's `[plant.friction]` shape is subtracted from `τ`
+//! first — friction is not identified. A log without its summary (a killed
+//! recorder) is identified from the ticks it has, with a warning.
 //!
 //! * Without `--payload-of`, every body is estimated: the report lists the
 //!   `r` base parameters (singular values above `T · σ_max`, default
@@ -29,30 +32,26 @@
 //!   own: `configs/panda_payload_identified.toml`, the chain in
 //!   `tools/identify_payload.sh`).
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use nalgebra::{DMatrix, Matrix3};
 
 use super::{bad_input, load_model_arg};
-use crate::dynamics::identification::{IdentificationError, IdentifiedParameters};
-use crate::dynamics::{friction::joint_friction, identification::Identification};
-use crate::log::reader::{
-    ChannelInfo, JointStateBuf, LogVisitor, MessageRef, ReadOptions, decode_joint_state, read_file,
+use crate::analysis::identification::{LogSamples, read_samples};
+use crate::dynamics::identification::{
+    IdentifiedParameters, Payload, identify_segments, payload_of,
 };
-use crate::log::ros::TOPIC_JOINT_STATES;
-use crate::model::params::{PARAMETER_NAMES, PARAMS_PER_BODY, check_consistency};
-use crate::model::{Body, Model};
-use crate::sim::PlantFriction;
+use crate::model::Model;
+use crate::model::params::PARAMETER_NAMES;
 
 /// Arguments of `torqueloop identify`.
 #[derive(Debug, Args)]
 pub struct IdentifyArgs {
     /// A recorded run (.mcap).
     pub log: PathBuf,
-    /// Robot file [default: the log's robot_file].
+    /// Robot file [default: the robot file the log attaches]; must be the
+    /// run's robot (its joints).
     #[arg(long, value_name = "PATH")]
     pub model: Option<PathBuf>,
     /// Estimate only the load carried at this frame (the other bodies
@@ -72,259 +71,6 @@ pub struct IdentifyArgs {
     /// Relative singular-value tolerance of the base parameters.
     #[arg(long, default_value_t = 1e-8, value_name = "T")]
     pub tolerance: f64,
-}
-
-/// The samples of a log.
-#[derive(Clone, Debug, Default)]
-pub struct LogSamples {
-    /// Plant period [s].
-    pub period: f64,
-    /// Contiguous runs of ticks: `(q, q̇, τ)`, one row per tick; row `k`
-    /// of `τ` is the torque held over `[t_k, t_k+1]` (one row fewer).
-    pub segments: Vec<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>,
-    pub robot_file: Option<String>,
-    /// `[plant.friction] enabled` of the attached experiment file.
-    pub plant_friction: bool,
-    pub ticks: usize,
-}
-
-/// One `/joint_states` message: log time [ns], positions, velocities,
-/// efforts.
-type Row = (u64, Vec<f64>, Vec<f64>, Vec<f64>);
-
-#[derive(Default)]
-struct Collect {
-    channel: Option<u16>,
-    buf: JointStateBuf,
-    period_ns: Option<u64>,
-    robot_file: Option<String>,
-    plant_friction: Option<bool>,
-    rows: Vec<Row>,
-    error: Option<String>,
-}
-
-impl LogVisitor for Collect {
-    fn channel(&mut self, c: &ChannelInfo) {
-        if c.topic == TOPIC_JOINT_STATES {
-            self.channel = Some(c.id);
-        }
-    }
-
-    fn message(&mut self, m: &MessageRef<'_>) {
-        if Some(m.channel_id) != self.channel || self.error.is_some() {
-            return;
-        }
-        if let Err(e) = decode_joint_state(m.data, &mut self.buf, false) {
-            self.error = Some(format!(
-                "{TOPIC_JOINT_STATES} message {}: {e:?}",
-                m.sequence
-            ));
-            return;
-        }
-        if let Err(e) = check_joint_state(&self.buf) {
-            self.error = Some(format!("{TOPIC_JOINT_STATES} message {}: {e}", m.sequence));
-            return;
-        }
-        let b = &self.buf;
-        self.rows.push((
-            m.log_time,
-            b.position.clone(),
-            b.velocity.clone(),
-            b.effort.clone(),
-        ));
-    }
-
-    fn metadata(&mut self, name: &str, e: &BTreeMap<String, String>) {
-        if name == "torqueloop.run" {
-            self.period_ns = e.get("period_ns").and_then(|v| v.trim().parse().ok());
-            self.robot_file = e.get("robot_file").cloned();
-        }
-    }
-
-    fn attachment(&mut self, _name: &str, media_type: &str, data: &[u8]) {
-        // The experiment file is the first TOML attachment with an
-        // [experiment] table.
-        if self.plant_friction.is_some() || media_type != "application/toml" {
-            return;
-        }
-        let Ok(text) = std::str::from_utf8(data) else {
-            return;
-        };
-        let Ok(doc) = text.parse::<toml::Table>() else {
-            return;
-        };
-        if !doc.contains_key("experiment") {
-            return;
-        }
-        let enabled = doc
-            .get("plant")
-            .and_then(|p| p.get("friction"))
-            .and_then(|f| f.get("enabled"))
-            .and_then(toml::Value::as_bool)
-            .unwrap_or(PlantFriction::default().enabled);
-        self.plant_friction = Some(enabled);
-    }
-}
-
-/// A state message usable for identification: equal numbers of
-/// positions, velocities and efforts, all finite.
-fn check_joint_state(b: &JointStateBuf) -> Result<(), String> {
-    let n = b.position.len();
-    if b.effort.is_empty() {
-        return Err("no effort: the log has no joint torques τ to identify from".into());
-    }
-    if b.velocity.len() != n || b.effort.len() != n {
-        return Err(format!(
-            "{n} positions, {} velocities and {} efforts",
-            b.velocity.len(),
-            b.effort.len()
-        ));
-    }
-    if !b
-        .position
-        .iter()
-        .chain(&b.velocity)
-        .chain(&b.effort)
-        .all(|v| v.is_finite())
-    {
-        return Err("a value is not finite".into());
-    }
-    Ok(())
-}
-
-/// Reads the samples of `path` (module docs).
-pub fn read_samples(path: &Path) -> anyhow::Result<LogSamples> {
-    let mut c = Collect::default();
-    let report = read_file(path, &mut c, &ReadOptions::default())
-        .or_else(|e| bad_input(format!("{}: {e}", path.display())))?;
-    if let Some(e) = c.error {
-        return bad_input(format!("{}: {e}", path.display()));
-    }
-    if c.rows.is_empty() {
-        let why = if c.channel.is_none() {
-            format!("no {TOPIC_JOINT_STATES} channel")
-        } else {
-            format!("no {TOPIC_JOINT_STATES} message")
-        };
-        let note = report.note.map(|n| format!(" ({n})")).unwrap_or_default();
-        return bad_input(format!("{}: {why}{note}", path.display()));
-    }
-    let period_ns = match c.period_ns {
-        Some(p) if p > 0 => p,
-        _ => {
-            // the smallest positive step between consecutive messages
-            let step = c
-                .rows
-                .windows(2)
-                .map(|w| w[1].0.saturating_sub(w[0].0))
-                .filter(|d| *d > 0)
-                .min();
-            match step {
-                Some(s) => s,
-                None => {
-                    return bad_input(format!("{}: cannot tell the plant period", path.display()));
-                }
-            }
-        }
-    };
-    let n = c.rows[0].1.len();
-    if let Some(r) = c.rows.iter().find(|r| r.1.len() != n) {
-        return bad_input(format!(
-            "{}: joint count changes from {n} to {} at log time {} ns",
-            path.display(),
-            r.1.len(),
-            r.0
-        ));
-    }
-    let mut segments = Vec::new();
-    let mut start = 0;
-    for k in 1..=c.rows.len() {
-        if k == c.rows.len() || c.rows[k].0 != c.rows[k - 1].0 + period_ns {
-            let seg = &c.rows[start..k];
-            let mat =
-                |f: fn(&Row) -> &Vec<f64>| DMatrix::from_fn(seg.len(), n, |i, j| f(&seg[i])[j]);
-            // The effort of state k+1 is the torque held over [t_k, t_k+1]
-            // (docs/LOGGING.md: the applied τ that led to the state).
-            let tau = DMatrix::from_fn(seg.len().saturating_sub(1), n, |i, j| seg[i + 1].3[j]);
-            segments.push((mat(|r| &r.1), mat(|r| &r.2), tau));
-            start = k;
-        }
-    }
-    Ok(LogSamples {
-        period: period_ns as f64 * 1e-9,
-        ticks: c.rows.len(),
-        segments,
-        robot_file: c.robot_file,
-        plant_friction: c.plant_friction.unwrap_or(PlantFriction::default().enabled),
-    })
-}
-
-/// An identified payload in its frame.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct Payload {
-    pub frame: String,
-    pub mass: f64,
-    pub com: [f64; 3],
-    /// About the payload's COM, frame axes.
-    pub inertia: [[f64; 3]; 3],
-    /// Why these parameters are not physically consistent (empty when
-    /// they are; [`crate::model::params::check_consistency`]).
-    pub inconsistencies: Vec<String>,
-}
-
-/// The load of the body carrying `frame`: `π̂ − π_link`, moved from the
-/// body's frame into `frame`.
-pub fn payload_of(model: &Model, frame: usize, estimate: &[f64]) -> Option<Payload> {
-    let f = &model.frames[frame];
-    let body = f.parent?;
-    let link = model.bodies[body].to_parameters();
-    let load: [f64; PARAMS_PER_BODY] = std::array::from_fn(|k| estimate[k] - link[k]);
-    let inconsistencies = check_consistency(&load, 1e-9)
-        .iter()
-        .map(ToString::to_string)
-        .collect();
-    let in_body = Body::from_parameters(&load)?;
-    let b = in_body.transformed(&f.placement.inverse());
-    let i: Matrix3<f64> = b.inertia_com;
-    Some(Payload {
-        frame: f.name.clone(),
-        mass: b.mass,
-        com: [b.com.x, b.com.y, b.com.z],
-        inertia: std::array::from_fn(|r| std::array::from_fn(|c| i[(r, c)])),
-        inconsistencies,
-    })
-}
-
-/// Identifies from `samples` on `model`; `bodies` the estimated ones.
-pub fn identify(
-    model: &Model,
-    samples: &LogSamples,
-    bodies: &[usize],
-    half_window: usize,
-    tolerance: f64,
-) -> Result<IdentifiedParameters, IdentificationError> {
-    let mut id = Identification::new(model, bodies);
-    let n = model.dof();
-    let shape = PlantFriction::default();
-    for (q, qd, tau) in &samples.segments {
-        let mut tau = tau.clone();
-        if samples.plant_friction {
-            for r in 0..tau.nrows() {
-                for (j, joint) in model.joints.iter().enumerate().take(n) {
-                    tau[(r, j)] -= joint_friction(
-                        &joint.friction,
-                        qd[(r, j)],
-                        shape.smoothing,
-                        shape.stribeck_velocity,
-                    );
-                }
-            }
-        }
-        if q.nrows() >= 2 * half_window {
-            id.add_log(samples.period, half_window, q, qd, &tau);
-        }
-    }
-    id.solve(tolerance)
 }
 
 /// `0.5·j1.m − 0.25·j2.mc_x …`: the significant terms of a combination.
@@ -374,26 +120,26 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
              not a robot file",
         );
     }
-    let samples = read_samples(&args.log)?;
-    let model_path = match (&args.model, &samples.robot_file) {
-        (Some(p), _) => p.clone(),
-        (None, Some(p)) => PathBuf::from(p),
-        (None, None) => {
-            return bad_input(format!(
-                "{}: the log names no robot file; give --model",
-                args.log.display()
-            ));
-        }
-    };
-    let model = load_model_arg(&model_path)?;
-    let n = samples.segments[0].0.ncols();
+    let samples = read_samples(&args.log).or_else(|e| bad_input(e.to_string()))?;
+    let (mut model, model_shown) = robot(args, &samples)?;
+    // the run's friction law, to subtract what the plant applied
+    model.friction_shape = samples.friction_shape();
+    let n = samples.dof();
     if n != model.dof() {
         return bad_input(format!(
-            "{}: the log has {n} joints, {} has {}",
+            "{}: the log has {n} joints, {model_shown} has {}",
             args.log.display(),
-            model_path.display(),
             model.dof()
         ));
+    }
+    let truncated = samples.truncated();
+    if let Some(why) = &truncated {
+        eprintln!(
+            "torqueloop: warning: {}: the log is incomplete ({why}): identified from the {} \
+             ticks before that",
+            args.log.display(),
+            samples.ticks
+        );
     }
     let (bodies, frame) = match &args.payload_of {
         None => ((0..n).collect::<Vec<_>>(), None),
@@ -402,7 +148,7 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
                 let known: Vec<&str> = model.frames.iter().map(|f| f.name.as_str()).collect();
                 return bad_input(format!(
                     "--payload-of {name}: no such frame in {}; frames: {}",
-                    model_path.display(),
+                    model_shown,
                     known.join(", ")
                 ));
             };
@@ -415,8 +161,16 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
         }
     };
     let started = std::time::Instant::now();
-    let r = identify(&model, &samples, &bodies, args.half_window, args.tolerance)
-        .or_else(|e| bad_input(format!("{}: {e}", args.log.display())))?;
+    let r = identify_segments(
+        &model,
+        &samples.segments,
+        samples.period,
+        samples.plant_friction.enabled,
+        &bodies,
+        args.half_window,
+        args.tolerance,
+    )
+    .or_else(|e| bad_input(format!("{}: {e}", args.log.display())))?;
     let seconds = started.elapsed().as_secs_f64();
     let names: Vec<String> = bodies
         .iter()
@@ -459,7 +213,7 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
     if args.json {
         let v = serde_json::json!({
             "log": args.log.display().to_string(),
-            "model": model_path.display().to_string(),
+            "model": model_shown,
             "samples": r.samples,
             "equations": r.equations,
             "parameter_names": names,
@@ -472,7 +226,12 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
             "parameters_min_norm": r.parameters.as_slice(),
             "parameters_std": r.parameters_std.as_slice(),
             "payload": payload,
-            "friction_subtracted": samples.plant_friction,
+            "friction_subtracted": samples.plant_friction.enabled,
+            "friction_shape": {
+                "smoothing": model.friction_shape.smoothing,
+                "stribeck_velocity": model.friction_shape.stribeck_velocity,
+            },
+            "truncated": truncated,
             "seconds": seconds,
         });
         println!("{v}");
@@ -497,7 +256,7 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
         r.tolerance,
         r.condition_number,
         r.residual_rms,
-        if samples.plant_friction {
+        if samples.plant_friction.enabled {
             "subtracted"
         } else {
             "none in the run"
@@ -522,6 +281,68 @@ pub fn run(args: &IdentifyArgs) -> anyhow::Result<()> {
     }
     print!("{s}");
     Ok(())
+}
+
+/// The robot to identify on and how to name it: `--model`, which must be
+/// the run's robot (a note when its parameters differ from the attached
+/// robot file's), else the robot file the log attaches, else (a log
+/// without attachments) the recorded `robot_file` path as it is, or next
+/// to the log.
+fn robot(args: &IdentifyArgs, samples: &LogSamples) -> anyhow::Result<(Model, String)> {
+    let attached = samples.attached_robot();
+    let log = args.log.display();
+    if let Some(p) = &args.model {
+        let model = load_model_arg(p)?;
+        let shown = p.display().to_string();
+        samples
+            .check_robot(&model, &shown)
+            .or_else(|e| bad_input(format!("{log}: {e}")))?;
+        if let Ok((a, name)) = &attached
+            && a.fingerprint() != model.fingerprint()
+        {
+            eprintln!(
+                "torqueloop: note: {shown} differs from the robot file {name} attached to {log} \
+                 (fingerprint {:016x}, the run's {:016x}): the known bodies and the friction \
+                 come from {shown}",
+                model.fingerprint(),
+                a.fingerprint()
+            );
+        }
+        return Ok((model, shown));
+    }
+    match attached {
+        Ok((model, name)) => {
+            samples
+                .check_robot(&model, &name)
+                .or_else(|e| bad_input(format!("{log}: {e}")))?;
+            Ok((model, format!("{name} (attached to the log)")))
+        }
+        Err(why) => {
+            let Some(recorded) = &samples.robot_file else {
+                return bad_input(format!("{log}: {why}; give --model"));
+            };
+            let beside = args
+                .log
+                .parent()
+                .map(|d| d.join(Path::new(recorded).file_name().unwrap_or_default()));
+            let found = [Some(PathBuf::from(recorded)), beside]
+                .into_iter()
+                .flatten()
+                .find(|p| p.is_file());
+            let Some(p) = found else {
+                return bad_input(format!(
+                    "{log}: {why}, and the recorded robot file {recorded} is not found (from \
+                     this directory or next to the log); give --model"
+                ));
+            };
+            let model = load_model_arg(&p)?;
+            let shown = p.display().to_string();
+            samples
+                .check_robot(&model, &shown)
+                .or_else(|e| bad_input(format!("{log}: {e}")))?;
+            Ok((model, shown))
+        }
+    }
 }
 
 /// The `[plant.payload]` section of `p`. An inertia that is not
@@ -566,25 +387,4 @@ fn payload_toml(p: &Payload, log: &Path, r: &IdentifiedParameters) -> String {
         row(&p.com)
     );
     s
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_state_without_effort_is_refused_with_its_reason() {
-        let b = JointStateBuf {
-            position: vec![0.0, 1.0],
-            velocity: vec![0.0, 0.0],
-            ..JointStateBuf::default()
-        };
-        let e = check_joint_state(&b).unwrap_err();
-        assert!(e.contains("no joint torques"), "{e}");
-        let b = JointStateBuf {
-            effort: vec![1.0],
-            ..b
-        };
-        assert!(check_joint_state(&b).unwrap_err().contains("1 efforts"));
-    }
 }

@@ -58,9 +58,15 @@ pub struct OverrideArgs {
     /// Plant rate [Hz].
     #[arg(long)]
     pub rate: Option<f64>,
-    /// Output MCAP file (used by the recorder).
+    /// Output MCAP file (used by the recorder), or a directory for a new
+    /// file <experiment>[-N].mcap in it. The log is always a new file:
+    /// an existing one is refused unless --force.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace an existing log file (atomically: a new file renamed over
+    /// it; a symlink is replaced, never followed).
+    #[arg(long)]
+    pub force: bool,
 }
 
 impl OverrideArgs {
@@ -93,6 +99,9 @@ impl OverrideArgs {
         }
         if let Some(o) = &self.out {
             a.extend(["--out".into(), o.display().to_string()]);
+        }
+        if self.force {
+            a.push("--force".into());
         }
         a
     }
@@ -458,6 +467,12 @@ pub fn log_path(exp: &Experiment) -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}.mcap", exp.name)))
 }
 
+/// Refuses (exit 2, naming the path) a log that would replace an existing
+/// file without `--force` ([`crate::config::check_new_log`]).
+fn check_log(path: &Path, force: bool) -> anyhow::Result<()> {
+    crate::config::check_new_log(path, force).or_else(bad_input)
+}
+
 /// A recorder's error as `record` reports it (exit code 3), with its whole
 /// cause chain: a full disk must say *No space left on device*, not only
 /// that the MCAP writer failed.
@@ -472,12 +487,14 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
         (Some(c), None) => (c, false),
         (None, None) => return bad_input("record needs --config EXP.toml or --attach EXP.toml"),
     };
-    let exp = load(config, &args.overrides)?;
+    let mut exp = load(config, &args.overrides)?;
     let out = if attach && exp.out.is_none() {
         PathBuf::from("runs").join(format!("{}-attached.mcap", exp.name))
     } else {
         log_path(&exp)
     };
+    check_log(&out, args.overrides.force)?;
+    exp.replace_log = args.overrides.force;
     let live = match &args.live {
         Some(a) => Some(
             crate::process::live::parse_addr(a)
@@ -563,6 +580,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         crate::process::live::parse_addr(a).map_err(|e| anyhow::Error::new(BadInput(e.into())))?;
     }
     let log = (!args.no_record).then(|| log_path(&exp));
+    // before anything starts: nothing runs for a log that cannot be written
+    if let Some(l) = &log {
+        check_log(l, args.overrides.force)?;
+    }
     println!(
         "run: experiment {:?} ({}, {} Hz, {} s, {:?} clock), robot {}, log {}",
         exp.name,
@@ -672,7 +693,13 @@ mod tests {
             period_ns: 1_000_000,
             joint_names: vec!["a".into()],
         };
-        let e = McapLog::create(Path::new("/dev/full"), info)
+        // (opened as it is: the log itself is only ever a new file)
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .expect("/dev/full");
+        let e = McapLog::new(std::io::BufWriter::new(full), info)
+            .and_then(|mut log| log.flush())
             .err()
             .expect("/dev/full is full");
         let err = recorder_error(recorder::RecordError::Log(e));

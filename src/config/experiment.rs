@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::error::{ConfigError, Source};
 use super::raw::RawExperiment;
-use super::{ClockMode, MAX_LOOP_RATE_HZ, Overrides};
+use super::{ClockMode, MAX_DURATION_S, MAX_LOOP_RATE_HZ, Overrides};
 use crate::model::{Model, ModelError, fmt_num as num};
 
 /// `[experiment]`, validated (but `out`: [`super::output::resolve`]).
@@ -64,8 +64,20 @@ pub(super) fn validate(
         "--duration",
         "duration",
         |v| {
-            (!(v.is_finite() && v > 0.0))
-                .then(|| format!("must be a positive number of seconds, not {}", num(v)))
+            if !(v.is_finite() && v > 0.0) {
+                Some(format!(
+                    "must be a positive number of seconds, not {}",
+                    num(v)
+                ))
+            } else if v > MAX_DURATION_S {
+                Some(format!(
+                    "{} s is longer than the longest run, {} s (about 11.6 days)",
+                    num(v),
+                    num(MAX_DURATION_S)
+                ))
+            } else {
+                None
+            }
         },
     )?;
     let robot_path = base.join(&raw.robot);

@@ -110,11 +110,16 @@ mod trajectory;
 pub use error::ConfigError;
 use error::Source;
 pub use models::{ControllerModelSection, load_payload_file};
+pub use output::check_new_log;
 pub use realtime::RealtimeSection;
 pub use trajectory::TrajectorySection;
 
 /// Highest plant rate the loop supports [Hz].
 pub const MAX_LOOP_RATE_HZ: f64 = 20_000.0;
+
+/// Longest run [s] (about 11.6 days): `duration · rate` ticks and the
+/// plant time in nanoseconds stay far inside `u64`.
+pub const MAX_DURATION_S: f64 = 1e6;
 
 /// How the plant advances time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -164,6 +169,9 @@ pub struct Experiment {
     pub controller_model_section: ControllerModelSection,
     pub trajectory: TrajectorySection,
     pub out: Option<PathBuf>,
+    /// The recorder replaces an existing log (`--force`; set by the command
+    /// line, never by the file): see [`check_new_log`].
+    pub replace_log: bool,
     /// `[safety]`: the plant's watchdog and safe mode.
     pub safety: Safety,
     /// `[observer]`: the momentum observer's per-joint gains `K_O` [1/s],
@@ -178,10 +186,28 @@ pub struct Experiment {
 
 impl Experiment {
     /// Reads, parses and validates an experiment file.
+    ///
+    /// The file must be a regular file of at most
+    /// [`crate::model::MAX_FILE_BYTES`] (refused before it is parsed) and
+    /// UTF-8: the error names the line, the key (when the invalid byte is
+    /// inside one) and the byte offset of the first invalid byte.
     pub fn load(path: &Path, overrides: &Overrides) -> Result<Self, ConfigError> {
-        let text = crate::model::read_text(path).map_err(|source| ConfigError::Io {
+        use crate::model::{MAX_FILE_BYTES, read_capped, text_of};
+        let io = |source| ConfigError::Io {
             path: path.display().to_string(),
             source,
+        };
+        let bytes = read_capped(path, MAX_FILE_BYTES, "experiment files").map_err(io)?;
+        let text = text_of(bytes.clone()).map_err(|e| {
+            // up to the invalid byte the lossy text has the same offsets
+            let lossy = String::from_utf8_lossy(&bytes);
+            ConfigError::Invalid {
+                path: path.display().to_string(),
+                line: Some(e.line),
+                key: crate::model::diag::key_at(&lossy, e.offset)
+                    .unwrap_or_else(|| "(encoding)".into()),
+                message: e.to_string(),
+            }
         })?;
         Self::from_str(&text, path, overrides)
     }
@@ -221,7 +247,7 @@ impl Experiment {
         controller_model.friction_shape = shape;
         let trajectory = TrajectorySection::validate(raw.trajectory)
             .map_err(|m| src.invalid(&["trajectory"], m))?;
-        let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
+        let out = output::resolve(overrides.out.as_ref(), x.out, &x.name, base, &src)?;
         let safety = safety::settings::validate(raw.safety, &plant_model, &x.q0, period)
             .map_err(src.in_section("safety"))?;
         let observer = match (raw.observer, raw.controller.needs_observer()) {
@@ -268,6 +294,7 @@ impl Experiment {
             controller_model_section: raw.controller_model,
             trajectory,
             out,
+            replace_log: false,
             safety,
             observer,
             environment,

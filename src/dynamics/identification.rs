@@ -51,13 +51,14 @@
 //! `m` averages measurement noise over `2m h` seconds (its white-noise gain
 //! falls like `m^{-3/2}`) at the cost of smoothing the signal.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Matrix3};
 
 use super::Data;
+use super::friction::joint_friction;
 use super::regressor::{RegressorData, joint_torque_regressor};
 use super::rnea;
-use crate::model::Model;
-use crate::model::params::PARAMS_PER_BODY;
+use crate::model::params::{PARAMS_PER_BODY, check_consistency};
+use crate::model::{Body, Model};
 
 /// Rows folded into the factor at once.
 const BLOCK_SAMPLES: usize = 64;
@@ -307,6 +308,92 @@ impl Identification {
     }
 }
 
+/// One contiguous run of uniformly sampled ticks of a log: `q` and `q̇`
+/// one row per tick, one column per joint; row `k` of `τ` is the torque
+/// held over `[t_k, t_k+1]` (one row fewer).
+#[derive(Clone, Debug)]
+pub struct Segment {
+    pub q: DMatrix<f64>,
+    pub qd: DMatrix<f64>,
+    pub tau: DMatrix<f64>,
+}
+
+/// Identifies the parameters of `bodies` of `model` from the segments of a
+/// log sampled every `h` seconds ([`Identification::add_log`] with
+/// half-width `m`, tolerance `tol`). With `subtract_friction` (the run's
+/// plant applied joint friction), the model's friction — its coefficients
+/// with its [`crate::model::FrictionShape`], which must be the run's
+/// `[plant.friction]` shape — is subtracted from `τ` first: friction is
+/// not identified. Segments shorter than `2m` ticks give no sample.
+pub fn identify_segments(
+    model: &Model,
+    segments: &[Segment],
+    h: f64,
+    subtract_friction: bool,
+    bodies: &[usize],
+    m: usize,
+    tol: f64,
+) -> Result<IdentifiedParameters, IdentificationError> {
+    let mut id = Identification::new(model, bodies);
+    let shape = model.friction_shape;
+    for s in segments {
+        let mut tau = s.tau.clone();
+        if subtract_friction {
+            for r in 0..tau.nrows() {
+                for (j, joint) in model.joints.iter().enumerate() {
+                    tau[(r, j)] -= joint_friction(
+                        &joint.friction,
+                        s.qd[(r, j)],
+                        shape.smoothing,
+                        shape.stribeck_velocity,
+                    );
+                }
+            }
+        }
+        if s.q.nrows() >= 2 * m {
+            id.add_log(h, m, &s.q, &s.qd, &tau);
+        }
+    }
+    id.solve(tol)
+}
+
+/// An identified payload in its frame.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Payload {
+    pub frame: String,
+    pub mass: f64,
+    pub com: [f64; 3],
+    /// About the payload's COM, frame axes.
+    pub inertia: [[f64; 3]; 3],
+    /// Why these parameters are not physically consistent (empty when
+    /// they are; [`crate::model::params::check_consistency`]).
+    pub inconsistencies: Vec<String>,
+}
+
+/// The load of the body carrying `frame`: `π̂ − π_link` of its 10
+/// estimated parameters, moved from the body's frame into `frame`; `None`
+/// for a frame fixed to the world or a first moment without mass.
+pub fn payload_of(model: &Model, frame: usize, estimate: &[f64]) -> Option<Payload> {
+    let f = &model.frames[frame];
+    let body = f.parent?;
+    let link = model.bodies[body].to_parameters();
+    let load: [f64; PARAMS_PER_BODY] = std::array::from_fn(|k| estimate[k] - link[k]);
+    let inconsistencies = check_consistency(&load, 1e-9)
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+    let in_body = Body::from_parameters(&load)?;
+    let b = in_body.transformed(&f.placement.inverse());
+    let i: Matrix3<f64> = b.inertia_com;
+    Some(Payload {
+        frame: f.name.clone(),
+        mass: b.mass,
+        com: [b.com.x, b.com.y, b.com.z],
+        inertia: std::array::from_fn(|r| std::array::from_fn(|c| i[(r, c)])),
+        inconsistencies,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,5 +452,60 @@ mod tests {
             "{}",
             rn.residual_rms
         );
+    }
+}
+
+#[cfg(test)]
+mod log_tests {
+    use super::*;
+    use crate::dynamics::test_models;
+    use crate::model::{Friction, FrictionShape};
+
+    /// `identify_segments` removes the friction of the model's own shape:
+    /// torques that are exactly that friction leave nothing to identify
+    /// (β̂ = 0, no residual); removed with the default shape they would.
+    #[test]
+    fn friction_is_removed_with_the_model_shape() {
+        let mut m = test_models::planar2r();
+        for j in &mut m.joints {
+            j.friction = Friction {
+                viscous: 0.2,
+                coulomb: 0.9,
+                static_coulomb: 1.3,
+            };
+        }
+        m.friction_shape = FrictionShape {
+            smoothing: 0.05,
+            stribeck_velocity: 0.37,
+        };
+        // slow enough to spend most ticks where the shapes differ
+        let (h, rows) = (1e-3, 2000);
+        let t = |k: usize| k as f64 * h;
+        let a = |j: usize| 0.3 + 0.2 * j as f64;
+        let q = DMatrix::from_fn(rows, 2, |k, j| a(j) * (1.5 * t(k)).sin());
+        let qd = DMatrix::from_fn(rows, 2, |k, j| 1.5 * a(j) * (1.5 * t(k)).cos());
+        let tau = DMatrix::from_fn(rows - 1, 2, |k, j| {
+            let s = m.friction_shape;
+            joint_friction(
+                &m.joints[j].friction,
+                qd[(k, j)],
+                s.smoothing,
+                s.stribeck_velocity,
+            )
+        });
+        let seg = vec![Segment {
+            q: q.clone(),
+            qd: qd.clone(),
+            tau,
+        }];
+        let run = identify_segments(&m, &seg, h, true, &[0, 1], 2, 1e-8).expect("identifiable");
+        assert!(run.base.amax() < 1e-12, "{}", run.base);
+        assert!(run.residual_rms < 1e-12, "{}", run.residual_rms);
+        // the default shape leaves friction in the torques
+        let mut wrong = m.clone();
+        wrong.friction_shape = FrictionShape::default();
+        let off = identify_segments(&wrong, &seg, h, true, &[0, 1], 2, 1e-8).expect("identifiable");
+        let left = off.base.amax() + off.residual_rms;
+        assert!(left > 1e-3, "{left:e}");
     }
 }

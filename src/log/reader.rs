@@ -28,7 +28,6 @@
 //! fuzzing): every length is checked, every error is a value.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
 use std::sync::Arc;
@@ -152,7 +151,8 @@ pub fn read_file<V: LogVisitor>(
     visitor: &mut V,
     opts: &ReadOptions,
 ) -> Result<ReadReport, ReadError> {
-    let file = File::open(path).map_err(|source| ReadError::Io {
+    // only a regular file: a FIFO would block the reader forever
+    let file = crate::model::open_regular(path).map_err(|source| ReadError::Io {
         path: path.display().to_string(),
         source,
     })?;

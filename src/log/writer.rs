@@ -117,13 +117,53 @@ pub struct McapLog<W: Write + Seek> {
 }
 
 impl McapLog<BufWriter<File>> {
-    /// Create (truncate) `path`.
+    /// Create `path` as a new file (mode 0640 before the umask): never
+    /// through a symlink, never over an existing file (`O_CREAT | O_EXCL |
+    /// O_NOFOLLOW`; an existing path fails with `AlreadyExists`).
     pub fn create(path: &Path, info: LogInfo) -> Result<Self, LogError> {
-        let file = File::create(path).map_err(|source| LogError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let file = create_new(path).map_err(|source| io_error(path, source))?;
         Self::new(BufWriter::with_capacity(1 << 20, file), info)
+    }
+
+    /// Replace `path` atomically (`--force`): the log is created as a new
+    /// file next to it and renamed over it, which replaces a symlink itself,
+    /// never its target, and leaves the old file whole until the rename.
+    pub fn replace(path: &Path, info: LogInfo) -> Result<Self, LogError> {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        let Some(name) = name else {
+            return Err(io_error(
+                path,
+                std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
+            ));
+        };
+        let tmp = path.with_file_name(format!(".{name}.new-{}", std::process::id()));
+        let file = create_new(&tmp).map_err(|source| io_error(&tmp, source))?;
+        let made = Self::new(BufWriter::with_capacity(1 << 20, file), info).and_then(|log| {
+            std::fs::rename(&tmp, path).map_err(|source| io_error(path, source))?;
+            Ok(log)
+        });
+        if made.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        made
+    }
+}
+
+/// A new file at `path`, exclusively, not through a final symlink.
+fn create_new(path: &Path) -> std::io::Result<File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o640)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+}
+
+fn io_error(path: &Path, source: std::io::Error) -> LogError {
+    LogError::Io {
+        path: path.display().to_string(),
+        source,
     }
 }
 
@@ -746,6 +786,45 @@ mod tests {
             answered_seq: seq.saturating_sub(1),
             ..PlantRecord::zeroed()
         }
+    }
+
+    /// The log never goes through a planted symlink nor over an existing
+    /// file; `replace` swaps the symlink itself, leaving its target whole.
+    #[test]
+    fn the_log_is_a_new_file_and_replace_does_not_follow_a_symlink() {
+        let dir = std::env::temp_dir().join(format!("torqueloop-create-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let target = dir.join("precious");
+        std::fs::write(&target, "keep me").unwrap();
+        let link = dir.join("run.mcap");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let e = McapLog::create(&link, info())
+            .err()
+            .expect("a symlink is refused");
+        assert!(
+            matches!(&e, LogError::Io { source, .. }
+                if source.kind() == std::io::ErrorKind::AlreadyExists),
+            "{e}"
+        );
+        let file = dir.join("file.mcap");
+        std::fs::write(&file, "old").unwrap();
+        assert!(McapLog::create(&file, info()).is_err());
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "old");
+        for p in [&link, &file] {
+            McapLog::replace(p, info()).unwrap().finish().unwrap();
+            let meta = std::fs::symlink_metadata(p).unwrap();
+            assert!(meta.is_file(), "{} is now a regular file", p.display());
+            assert!(std::fs::read(p).unwrap().starts_with(b"\x89MCAP"));
+        }
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep me");
+        McapLog::create(&dir.join("new.mcap"), info())
+            .unwrap()
+            .finish()
+            .unwrap();
+        // nothing but the four files: no temporary left behind
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 4);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -17,17 +17,17 @@
 pub mod dh;
 pub mod diag;
 pub mod error;
+mod files;
 pub mod params;
 pub mod payload;
 pub mod robot_file;
 pub mod urdf;
 
-use std::path::Path;
-
 use nalgebra::{Isometry3, Matrix3, Vector3};
 
 pub use diag::line_at;
 pub use error::ModelError;
+pub use files::{MAX_FILE_BYTES, NotUtf8, open_regular, read_capped, read_text, text_of};
 pub use payload::Payload;
 
 /// Kind of a moving joint (fixed joints are merged away by the loaders).
@@ -658,40 +658,6 @@ pub fn fmt_num(v: f64) -> String {
     } else {
         format!("{v}")
     }
-}
-
-/// Largest robot description the loaders read [bytes]: far above any real
-/// robot (the Panda URDF is 6 kB), low enough that a path to a huge or
-/// endless file (`/dev/zero`) fails at once instead of filling memory.
-pub const MAX_FILE_BYTES: u64 = 64 << 20;
-
-/// Reads a description file as text: it must be a regular file of at most
-/// [`MAX_FILE_BYTES`] (so that `/dev/stdin` or a FIFO cannot block the loader
-/// and `/dev/zero` cannot exhaust memory).
-pub fn read_text(path: &Path) -> std::io::Result<String> {
-    use std::io::{Error, ErrorKind, Read};
-    // metadata first: opening a FIFO for reading blocks until a writer comes
-    let meta = std::fs::metadata(path)?;
-    if meta.is_dir() {
-        return Err(Error::new(ErrorKind::InvalidInput, "is a directory"));
-    }
-    if !meta.is_file() {
-        return Err(Error::new(ErrorKind::InvalidInput, "is not a regular file"));
-    }
-    if meta.len() > MAX_FILE_BYTES {
-        return Err(Error::new(
-            ErrorKind::InvalidInput,
-            format!(
-                "is {} bytes; robot and experiment files are at most {MAX_FILE_BYTES}",
-                meta.len()
-            ),
-        ));
-    }
-    let mut text = String::new();
-    std::fs::File::open(path)?
-        .take(MAX_FILE_BYTES + 1)
-        .read_to_string(&mut text)?;
-    Ok(text)
 }
 
 #[cfg(test)]

@@ -133,6 +133,18 @@ pub fn load_robot_toml_str(
     dir: &Path,
     default_name: &str,
 ) -> Result<Model, ModelError> {
+    load_robot_toml_str_with(text, source, dir, default_name, &|p| super::read_text(p))
+}
+
+/// [`load_robot_toml_str`] with the URDF a `urdf = "…"` names (joined to
+/// `dir`) read by `read_urdf`: e.g. from the files attached to a log.
+pub fn load_robot_toml_str_with(
+    text: &str,
+    source: &str,
+    dir: &Path,
+    default_name: &str,
+    read_urdf: &dyn Fn(&Path) -> std::io::Result<String>,
+) -> Result<Model, ModelError> {
     let line = |span: Range<usize>| Some(line_at(text, span.start));
     let file: RobotToml = toml::from_str(text).map_err(|e| parse_error(text, source, &e))?;
     let r = &file.robot;
@@ -140,7 +152,7 @@ pub fn load_robot_toml_str(
     let mut b: ModelBuilder = match (&r.urdf, &file.dh) {
         (Some(u), None) => {
             let path = dir.join(u.get_ref());
-            let urdf_text = super::read_text(&path).map_err(|e| {
+            let urdf_text = read_urdf(&path).map_err(|e| {
                 let msg = format!("cannot read {}: {e}", path.display());
                 ModelError::invalid(source, "robot", "urdf", msg).at_line(line(u.span()))
             })?;

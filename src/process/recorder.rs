@@ -329,7 +329,11 @@ impl Recorder {
             period_ns: exp.period_ns,
             joint_names: model.joints.iter().map(|j| j.name.clone()).collect(),
         };
-        let mut log = McapLog::create(out, info)?;
+        // a new file, never through a symlink; --force: renamed over it
+        let mut log = match exp.replace_log {
+            false => McapLog::create(out, info)?,
+            true => McapLog::replace(out, info)?,
+        };
         let t0 = now_ns();
         let mut run = BTreeMap::new();
         run.insert(
