@@ -138,6 +138,7 @@ impl McapLog<BufWriter<File>> {
         };
         let tmp = path.with_file_name(format!(".{name}.new-{}", std::process::id()));
         let file = create_new(&tmp).map_err(|source| io_error(&tmp, source))?;
+        // (the old log stays whole until the new one has its header)
         let made = Self::new(BufWriter::with_capacity(1 << 20, file), info).and_then(|log| {
             std::fs::rename(&tmp, path).map_err(|source| io_error(path, source))?;
             Ok(log)
@@ -147,6 +148,29 @@ impl McapLog<BufWriter<File>> {
         }
         made
     }
+}
+
+/// Writes a file that goes with the log (the `.hgrm` files next to it) the
+/// way [`McapLog::replace`] writes the log: a new file created exclusively
+/// next to `path`, filled by `write`, renamed over `path` — never written
+/// through a symlink or into an existing file.
+pub fn replace_file(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"))?;
+    let tmp = path.with_file_name(format!(".{name}.new-{}", std::process::id()));
+    let mut w = BufWriter::new(create_new(&tmp)?);
+    let done = write(&mut w)
+        .and_then(|()| w.flush())
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if done.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    done
 }
 
 /// A new file at `path`, exclusively, not through a final symlink.
@@ -822,8 +846,15 @@ mod tests {
             .unwrap()
             .finish()
             .unwrap();
-        // nothing but the four files: no temporary left behind
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 4);
+        // a file beside the log: a planted symlink is replaced, not followed
+        let hgrm = dir.join("run.plant.wake.hgrm");
+        std::os::unix::fs::symlink(&target, &hgrm).unwrap();
+        replace_file(&hgrm, |w| w.write_all(b"histogram")).unwrap();
+        assert_eq!(std::fs::read_to_string(&hgrm).unwrap(), "histogram");
+        assert!(std::fs::symlink_metadata(&hgrm).unwrap().is_file());
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "keep me");
+        // nothing but the five files: no temporary left behind
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 5);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -653,14 +653,13 @@ impl Recorder {
                     let t = self.last_tick.saturating_mul(self.period_ns);
                     self.log.write_histogram(&m, t, now_ns())?;
                     let path = hgrm_path(&self.path, source, &name);
-                    let mut f = File::create(&path).map_err(|source| RecordError::Io {
-                        path: path.display().to_string(),
-                        source,
-                    })?;
-                    hist::write_hgrm(&h, &mut f).map_err(|source| RecordError::Io {
-                        path: path.display().to_string(),
-                        source,
-                    })?;
+                    // never through a planted symlink (like the log)
+                    crate::log::writer::replace_file(&path, |f| hist::write_hgrm(&h, f)).map_err(
+                        |source| RecordError::Io {
+                            path: path.display().to_string(),
+                            source,
+                        },
+                    )?;
                     self.stats.hgrm_files.push(path.display().to_string());
                 }
                 Err(e) => self.event(
