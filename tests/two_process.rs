@@ -61,6 +61,8 @@ fn realtime_run_of_two_processes() {
 #[test]
 fn lockstep_run_of_two_processes() {
     let exp = common::repo_path("configs/planar2r_circle_computed_torque.toml");
+    // The default log runs/<experiment>.mcap: an earlier run's is replaced
+    // (a log is never overwritten without --force).
     let (code, out, err) = torqueloop(&[
         "run",
         exp.to_str().unwrap(),
@@ -68,6 +70,7 @@ fn lockstep_run_of_two_processes() {
         "1.5",
         "--rate",
         "2000",
+        "--force",
     ]);
     assert_eq!(code, 0, "stdout:\n{out}\nstderr:\n{err}");
     assert_eq!(ticks(&out), 3000, "{out}");
