@@ -23,9 +23,12 @@ use crate::safety::Resume;
 /// The exit codes, for `--help`.
 pub const RUN_EXIT_CODES: &str = "\
 Exit codes:
-  0  success (also after SIGINT/SIGTERM: the run stops early, the log is finalized)
-  2  bad configuration or usage; a child refused the configuration (a plant
-     of another experiment file under the same name: handshake mismatch)
+  0  success (also after SIGINT/SIGTERM or a Ctrl-C at the terminal: the
+     run stops early, the log is finalized; a second one SIGKILLs the
+     children and `run` dies of the signal)
+  2  bad configuration or usage (also a --live address in use); a child
+     refused the configuration (a plant of another experiment file under
+     the same name: handshake mismatch)
   3  a child failed (killed, crashed, lost its peer), or the plant ended the
      run in safe mode (always after an entry with [safety] resume = \"never\")
   1  anything else";
@@ -448,6 +451,39 @@ pub struct RecordArgs {
     /// Also write the recorder's statistics as JSON to this file.
     #[arg(long)]
     pub summary_json: Option<PathBuf>,
+    /// `run`'s hook: write one byte to this inherited file descriptor once
+    /// the recorder is ready (a recorder that exits without it failed at
+    /// start, and `run` stops the loops that wait for it).
+    #[arg(long, hide = true, value_name = "FD")]
+    pub ready_fd: Option<i32>,
+}
+
+/// The address `--live` asks for, checked free before anything starts: a
+/// malformed address or one already in use is bad input (exit 2).
+fn live_addr(a: &str) -> anyhow::Result<std::net::SocketAddr> {
+    let bad = |e: crate::process::live::LiveError| anyhow::Error::new(BadInput(e.into()));
+    let addr = crate::process::live::parse_addr(a).map_err(bad)?;
+    crate::process::live::check_available(addr).map_err(bad)?;
+    Ok(addr)
+}
+
+/// Tells `run` through `--ready-fd` that the recorder is ready (then
+/// closes the descriptor). Nothing happens for a descriptor that is not
+/// open.
+fn tell_ready(fd: Option<i32>) {
+    use std::io::Write;
+    use std::os::fd::FromRawFd;
+    let Some(fd) = fd.filter(|&fd| fd > 2) else {
+        return;
+    };
+    // SAFETY: F_GETFD only queries whether the descriptor is open.
+    if unsafe { libc::fcntl(fd, libc::F_GETFD) } == -1 {
+        return;
+    }
+    // SAFETY: `run` passed this descriptor for this process to own; it is
+    // open (checked above) and nothing else in the recorder uses it.
+    let mut f = unsafe { std::fs::File::from_raw_fd(fd) };
+    let _ = f.write_all(b"r");
 }
 
 /// The log file of an experiment: `--out`, else the file's `out`, else
@@ -478,15 +514,10 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
     } else {
         log_path(&exp)
     };
-    let live = match &args.live {
-        Some(a) => Some(
-            crate::process::live::parse_addr(a)
-                .map_err(|e| anyhow::Error::new(BadInput(e.into())))?,
-        ),
-        None => None,
-    };
+    let live = args.live.as_deref().map(live_addr).transpose()?;
     let opts = recorder::RecorderOptions { live, attach };
-    let stats = recorder::run_recorder_with(&exp, &out, &opts, || {}).map_err(recorder_error)?;
+    let stats = recorder::run_recorder_with(&exp, &out, &opts, || tell_ready(args.ready_fd))
+        .map_err(recorder_error)?;
     println!(
         "record: {} messages to {} ({} plant + {} controller records, {} dropped, {} reports){}{}",
         stats.messages,
@@ -560,7 +591,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         return bad_input("--live is served by the recorder: it cannot go with --no-record");
     }
     if let Some(a) = &args.live {
-        crate::process::live::parse_addr(a).map_err(|e| anyhow::Error::new(BadInput(e.into())))?;
+        live_addr(a)?;
     }
     let log = (!args.no_record).then(|| log_path(&exp));
     println!(
@@ -632,6 +663,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         ),
         Notice::RecorderGone => eprintln!(
             "run: the recorder stopped ({}); the loops go on without a log",
+            describe(st)
+        ),
+        Notice::RecorderFailedAtStart => eprintln!(
+            "run: the recorder failed at start ({}, see its message above); stopping the run",
             describe(st)
         ),
     })?;

@@ -17,6 +17,15 @@
 //!
 //! A *second* SIGINT/SIGTERM restores the default action and re-raises the
 //! signal, so a loop that hangs can still be killed with a second Ctrl-C.
+//! A supervisor (`torqueloop run`) registers its children with
+//! [`kill_on_second_signal`]: the second signal SIGKILLs them first, so a
+//! second Ctrl-C ends a hung run with everything in it.
+//!
+//! A supervisor may start a process with SIGINT/SIGTERM blocked (`torqueloop
+//! run` does), so that a stop request that comes while the process starts
+//! waits for the handler instead of killing it: once installed,
+//! [`install_termination_handler`] unblocks both in the calling thread (the
+//! main thread in every torqueloop process), and a pending one is handled.
 //!
 //! [`crate::ipc::Endpoint`] calls `Node::wait(0)` (which makes iceoryx2
 //! install its handlers) and then [`install_termination_handler`], in that
@@ -26,10 +35,17 @@
 
 use std::sync::Arc;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
 
 static TERMINATION: AtomicBool = AtomicBool::new(false);
 static SIGNALS_RECEIVED: AtomicUsize = AtomicUsize::new(0);
+
+/// How many processes [`kill_on_second_signal`] holds.
+pub const KILL_ON_SECOND_SIGNAL_SLOTS: usize = 4;
+
+/// PIDs SIGKILLed by the second SIGINT/SIGTERM (0: a free slot).
+static KILL_ON_SECOND: [AtomicI32; KILL_ON_SECOND_SIGNAL_SLOTS] =
+    [const { AtomicI32::new(0) }; KILL_ON_SECOND_SIGNAL_SLOTS];
 
 /// The previous disposition of one signal, for chaining.
 struct Previous {
@@ -74,8 +90,16 @@ extern "C" fn on_termination_signal(
         _ => return,
     };
     if SIGNALS_RECEIVED.fetch_add(1, Ordering::SeqCst) >= 1 {
-        // Second request: the loop did not exit; fall back to the default
-        // action (terminate the process).
+        // Second request: the loop did not exit; kill the registered
+        // children, then fall back to the default action (terminate the
+        // process).
+        for slot in &KILL_ON_SECOND {
+            let pid = slot.load(Ordering::SeqCst);
+            if pid > 0 {
+                // SAFETY: kill(2) is async-signal-safe.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+            }
+        }
         // SAFETY: sigaction/raise are async-signal-safe; `dfl` is valid.
         unsafe {
             let mut dfl: libc::sigaction = core::mem::zeroed();
@@ -110,8 +134,9 @@ fn our_handler() -> usize {
 }
 
 /// Install (or re-assert) the SIGINT/SIGTERM handler that feeds
-/// [`termination_requested`], chaining to whatever handler was there before.
-/// Idempotent. Not real-time safe: call it during setup.
+/// [`termination_requested`], chaining to whatever handler was there before,
+/// then unblock SIGINT/SIGTERM in the calling thread (see the module
+/// documentation). Idempotent. Not real-time safe: call it during setup.
 pub fn install_termination_handler() -> std::io::Result<()> {
     let _guard = INSTALL_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     for (sig, prev) in [(libc::SIGINT, &PREV_INT), (libc::SIGTERM, &PREV_TERM)] {
@@ -138,7 +163,47 @@ pub fn install_termination_handler() -> std::io::Result<()> {
             }
         }
     }
+    // SAFETY: a local signal set; pthread_sigmask changes only this
+    // thread's mask.
+    unsafe {
+        let mut stop: libc::sigset_t = core::mem::zeroed();
+        libc::sigemptyset(&mut stop);
+        libc::sigaddset(&mut stop, libc::SIGINT);
+        libc::sigaddset(&mut stop, libc::SIGTERM);
+        let e = libc::pthread_sigmask(libc::SIG_UNBLOCK, &stop, core::ptr::null_mut());
+        if e != 0 {
+            return Err(std::io::Error::from_raw_os_error(e));
+        }
+    }
     Ok(())
+}
+
+/// Have the second SIGINT/SIGTERM of this process SIGKILL `pid` (a child
+/// of a supervisor) before the process itself dies of the signal. `false`:
+/// all [`KILL_ON_SECOND_SIGNAL_SLOTS`] slots are taken (nothing changed).
+/// Call [`forget_on_second_signal`] once the child is reaped, so that a
+/// reused PID is never killed.
+pub fn kill_on_second_signal(pid: u32) -> bool {
+    let Ok(pid) = i32::try_from(pid) else {
+        return false;
+    };
+    if pid <= 0 {
+        return false;
+    }
+    KILL_ON_SECOND.iter().any(|slot| {
+        slot.compare_exchange(0, pid, Ordering::SeqCst, Ordering::SeqCst)
+            .is_ok()
+    })
+}
+
+/// Undo [`kill_on_second_signal`] for `pid` (no-op if it is not held).
+pub fn forget_on_second_signal(pid: u32) {
+    let Ok(pid) = i32::try_from(pid) else {
+        return;
+    };
+    for slot in &KILL_ON_SECOND {
+        let _ = slot.compare_exchange(pid, 0, Ordering::SeqCst, Ordering::SeqCst);
+    }
 }
 
 /// True if our handler is the current SIGINT and SIGTERM disposition.
@@ -201,6 +266,54 @@ mod tests {
         // The saved previous handler is never our own (no self-recursion).
         assert_ne!(PREV_INT.handler.load(Ordering::SeqCst), our_handler());
         assert_ne!(PREV_TERM.handler.load(Ordering::SeqCst), our_handler());
+    }
+
+    #[test]
+    fn install_unblocks_sigint_and_sigterm_in_the_calling_thread() {
+        // A thread of its own: the mask is per thread.
+        std::thread::spawn(|| {
+            // SAFETY: local signal sets; this thread's mask only.
+            let blocked = |sig| unsafe {
+                let mut now: libc::sigset_t = core::mem::zeroed();
+                libc::pthread_sigmask(libc::SIG_BLOCK, core::ptr::null(), &mut now);
+                libc::sigismember(&now, sig) == 1
+            };
+            unsafe {
+                let mut stop: libc::sigset_t = core::mem::zeroed();
+                libc::sigemptyset(&mut stop);
+                libc::sigaddset(&mut stop, libc::SIGINT);
+                libc::sigaddset(&mut stop, libc::SIGTERM);
+                libc::pthread_sigmask(libc::SIG_BLOCK, &stop, core::ptr::null_mut());
+            }
+            assert!(blocked(libc::SIGINT) && blocked(libc::SIGTERM));
+            install_termination_handler().unwrap();
+            assert!(!blocked(libc::SIGINT) && !blocked(libc::SIGTERM));
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn kill_on_second_signal_holds_a_few_pids_and_forgets_them() {
+        // PIDs far above any pid_max (2^22), so that no real process can
+        // be hit if a signal arrived during the test.
+        let pids: Vec<u32> = (0..KILL_ON_SECOND_SIGNAL_SLOTS as u32)
+            .map(|k| 2_000_000_000 + k)
+            .collect();
+        assert!(!kill_on_second_signal(0), "0 is not a process");
+        assert!(!kill_on_second_signal(u32::MAX), "not an i32 pid");
+        for &p in &pids {
+            assert!(kill_on_second_signal(p), "slot for {p}");
+        }
+        assert!(!kill_on_second_signal(2_100_000_000), "all slots taken");
+        let held = |p: u32| KILL_ON_SECOND.iter().any(|s| s.load(Ordering::SeqCst) == p as i32);
+        forget_on_second_signal(pids[1]);
+        assert!(!held(pids[1]) && held(pids[0]));
+        assert!(kill_on_second_signal(2_100_000_000), "a freed slot is reused");
+        for &p in pids.iter().chain([&2_100_000_000]) {
+            forget_on_second_signal(p);
+        }
+        assert!(KILL_ON_SECOND.iter().all(|s| s.load(Ordering::SeqCst) == 0));
     }
 
     #[test]

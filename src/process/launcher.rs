@@ -9,7 +9,29 @@
 //! the loops do not need the recorder. A child that refuses the
 //! configuration stops everything at once, and so does SIGINT/SIGTERM to
 //! `run` (forwarded to the children as SIGTERM; the recorder finalizes its
-//! file on it).
+//! file on it). A recorder that fails before it is ready (e.g. its
+//! `--live` address is taken) stops the run too: the loops would wait for
+//! it in vain.
+//!
+//! The edges of the run:
+//!
+//! - **Signals.** Each child runs in its own process group, so a Ctrl-C at
+//!   a terminal (SIGINT to the terminal's foreground process group) reaches
+//!   `run` alone, and every child gets exactly one SIGTERM from `run`: one
+//!   stop request, a clean stop. A *second* SIGINT/SIGTERM to `run` SIGKILLs
+//!   the children that are left and kills `run` itself
+//!   ([`crate::ipc::termination::kill_on_second_signal`]): a second Ctrl-C
+//!   ends a hung run. Ctrl-Z, likewise, stops `run` alone; the loops go on.
+//!   The children ignore SIGTTOU, so that a terminal with `stty tostop`
+//!   does not stop them when they print from their background group, and
+//!   start with SIGINT/SIGTERM blocked until their handler is installed: a
+//!   Ctrl-C during their start-up stops them cleanly too.
+//! - **`run` killed** (SIGKILL, a crash): every child has the parent-death
+//!   signal SIGTERM (`PR_SET_PDEATHSIG`), so it stops as after a Ctrl-C
+//!   (the recorder finalizes its log, the plant publishes its final state).
+//!   The kernel sends it when the *thread* that started the child ends:
+//!   [`launch`] must be called from a thread that lives as long as `run`
+//!   (`torqueloop run` calls it from its main thread).
 //!
 //! The decisions are pure functions ([`Launch::child_args`],
 //! [`notice_for`], [`RunOutcome::failed`] / [`RunOutcome::refused`]); the
@@ -17,11 +39,14 @@
 
 use std::ffi::OsString;
 use std::fmt;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::config::ClockMode;
+use crate::ipc::termination::{forget_on_second_signal, kill_on_second_signal};
 use crate::ipc::{install_termination_handler, termination_requested};
 
 /// After the plant has gone, how long `run` lets the controller and the
@@ -146,6 +171,9 @@ pub enum Notice {
     PlantGone,
     /// The recorder stopped; the loops go on without a log.
     RecorderGone,
+    /// The recorder failed before it was ready (the loops would wait for
+    /// it in vain): the run stops.
+    RecorderFailedAtStart,
 }
 
 /// The notice for `role` having failed, given which children still run;
@@ -215,12 +243,104 @@ pub enum LaunchError {
     Wait(#[source] std::io::Error),
 }
 
-fn spawn(role: Role, args: &[OsString]) -> Result<Child, LaunchError> {
+/// The signal a child gets when `run` dies ([`PR_SET_PDEATHSIG`]): the
+/// ordinary stop request.
+///
+/// [`PR_SET_PDEATHSIG`]: libc::PR_SET_PDEATHSIG
+pub const PARENT_DEATH_SIGNAL: libc::c_int = libc::SIGTERM;
+
+/// In the child between fork and exec (async-signal-safe calls only):
+/// the parent-death signal, with the check that the parent did not die
+/// before it was set (then the child was re-parented and `getppid()` is no
+/// longer `parent`); SIGTTOU ignored; SIGINT/SIGTERM blocked, so that a
+/// stop request that comes before the child's handler is in place waits
+/// for it instead of killing the child (the handler unblocks them,
+/// [`install_termination_handler`]). The disposition and the mask are kept
+/// across exec.
+fn child_setup(parent: libc::pid_t) -> std::io::Result<()> {
+    // SAFETY: prctl/getppid/signal/sigprocmask are async-signal-safe; the
+    // signal set is a local.
+    unsafe {
+        let mut stop: libc::sigset_t = core::mem::zeroed();
+        libc::sigemptyset(&mut stop);
+        libc::sigaddset(&mut stop, libc::SIGINT);
+        libc::sigaddset(&mut stop, libc::SIGTERM);
+        if libc::sigprocmask(libc::SIG_BLOCK, &stop, core::ptr::null_mut()) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        if libc::prctl(libc::PR_SET_PDEATHSIG, PARENT_DEATH_SIGNAL as libc::c_ulong) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        if libc::getppid() != parent {
+            // `run` is already gone: do not start at all.
+            return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+        }
+        libc::signal(libc::SIGTTOU, libc::SIG_IGN);
+    }
+    Ok(())
+}
+
+/// The recorder's "I am ready" pipe: the recorder (`record --ready-fd N`)
+/// writes one byte once its subscribers and live view exist; end of file
+/// without that byte means it never got there.
+struct ReadyPipe {
+    read: OwnedFd,
+    /// `run`'s copy of the write end, closed once the recorder has its own.
+    write: Option<OwnedFd>,
+    ready: bool,
+}
+
+impl ReadyPipe {
+    fn new() -> std::io::Result<Self> {
+        let mut fds = [0 as libc::c_int; 2];
+        // SAFETY: pipe2 fills two fds, owned from here on.
+        if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC | libc::O_NONBLOCK) } != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: both fds are fresh and ours.
+        let (read, write) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+        Ok(Self {
+            read,
+            write: Some(write),
+            ready: false,
+        })
+    }
+
+    /// Reads what is there (never blocks); true once the byte arrived.
+    fn poll(&mut self) -> bool {
+        let mut b = [0u8; 8];
+        // SAFETY: reading into a local buffer of that size.
+        let n = unsafe { libc::read(self.read.as_raw_fd(), b.as_mut_ptr().cast(), b.len()) };
+        self.ready |= n > 0;
+        self.ready
+    }
+}
+
+fn spawn(role: Role, args: &[OsString], ready_fd: Option<RawFd>) -> Result<Child, LaunchError> {
     let exe = std::env::current_exe().map_err(LaunchError::Exe)?;
-    Command::new(exe)
-        .args(args)
+    let parent = std::process::id() as libc::pid_t;
+    let mut cmd = Command::new(exe);
+    // Its own process group: a terminal's SIGINT reaches `run` alone.
+    cmd.args(args).stdin(Stdio::null()).process_group(0);
+    // SAFETY: `child_setup` and fcntl are async-signal-safe; nothing
+    // allocates.
+    unsafe {
+        cmd.pre_exec(move || {
+            child_setup(parent)?;
+            if let Some(fd) = ready_fd {
+                // Keep the ready pipe's write end open across exec.
+                if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        })
+    };
+    let child = cmd
         .spawn()
-        .map_err(|source| LaunchError::Spawn { role, source })
+        .map_err(|source| LaunchError::Spawn { role, source })?;
+    kill_on_second_signal(child.id());
+    Ok(child)
 }
 
 /// Start the children of `launch` and supervise them until every one has
@@ -239,15 +359,31 @@ pub fn launch(
         })?;
     }
     let mut children: Vec<(Role, Child)> = Vec::new();
+    let mut ready: Option<ReadyPipe> = None;
     for role in Role::ALL {
-        let Some(args) = launch.child_args(role) else {
+        let Some(mut args) = launch.child_args(role) else {
             continue;
         };
-        match spawn(role, &args) {
+        let mut ready_fd = None;
+        if role == Role::Recorder {
+            let pipe = ReadyPipe::new().map_err(|source| LaunchError::Spawn { role, source })?;
+            let fd = pipe.write.as_ref().map(AsRawFd::as_raw_fd);
+            args.push("--ready-fd".into());
+            args.push(fd.unwrap_or(-1).to_string().into());
+            ready_fd = fd;
+            ready = Some(pipe);
+        }
+        let spawned = spawn(role, &args, ready_fd);
+        if let Some(p) = ready.as_mut() {
+            p.write = None;
+        }
+        match spawned {
             Ok(c) => children.push((role, c)),
             Err(e) => {
                 for (_, c) in children.iter_mut() {
                     let _ = c.kill();
+                    let _ = c.wait();
+                    forget_on_second_signal(c.id());
                 }
                 return Err(e);
             }
@@ -257,6 +393,7 @@ pub fn launch(
     let mut statuses: Vec<Option<ExitStatus>> = vec![None; children.len()];
     let mut stopping = false;
     let mut plant_gone_at: Option<Instant> = None;
+    let mut recorder_failed_at_start = false;
     while statuses.iter().any(Option::is_none) {
         let mut newly = Vec::new();
         for (slot, (role, child)) in statuses.iter_mut().zip(children.iter_mut()) {
@@ -265,6 +402,7 @@ pub fn launch(
             }
             *slot = child.try_wait().map_err(LaunchError::Wait)?;
             if let Some(st) = slot {
+                forget_on_second_signal(child.id());
                 newly.push((*role, *st));
             }
         }
@@ -281,16 +419,27 @@ pub fn launch(
             if st.success() || stopping || st.code() == refusal {
                 continue;
             }
+            // Read after the exit was seen: a byte written before it is in
+            // the pipe by now.
+            if role == Role::Recorder && ready.as_mut().is_some_and(|p| !p.poll()) {
+                recorder_failed_at_start = true;
+                if running(Role::Plant) || running(Role::Controller) {
+                    notify(Notice::RecorderFailedAtStart, &st);
+                }
+                continue;
+            }
             if let Some(n) = notice_for(role, launch.clock, running) {
                 notify(n, &st);
             }
         }
-        // A signal to `run`, a child refusing the configuration, or the
-        // plant gone for too long: stop the others (the recorder finalizes
-        // its file on SIGTERM).
+        // A signal to `run`, a child refusing the configuration, a recorder
+        // failing at start, or the plant gone for too long: stop the others
+        // (the recorder finalizes its file on SIGTERM).
         let refused = statuses.iter().flatten().any(|s| s.code() == refusal);
         let plant_overdue = plant_gone_at.is_some_and(|t| t.elapsed() > PLANT_GONE_GRACE);
-        if (termination_requested() || refused || plant_overdue) && !stopping {
+        if (termination_requested() || refused || recorder_failed_at_start || plant_overdue)
+            && !stopping
+        {
             stopping = true;
             for (slot, (_, child)) in statuses.iter().zip(children.iter()) {
                 if slot.is_none() {

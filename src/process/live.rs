@@ -121,6 +121,12 @@ pub enum LiveError {
     },
     #[error("live view: starting its thread")]
     Thread(#[source] std::io::Error),
+    #[error("live view address {addr} cannot be served")]
+    Unavailable {
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// What the live view did; its drops are the viewer's only, never the
@@ -312,6 +318,15 @@ fn lower_priority() {
 /// `HOST:PORT` of `--live`.
 pub fn parse_addr(s: &str) -> Result<SocketAddr, LiveError> {
     s.parse().map_err(|_| LiveError::Address { addr: s.into() })
+}
+
+/// Checks that `addr` can be listened on (binds it and lets it go at
+/// once): a port in use is found before anything of a run starts. Port 0
+/// (any free port) always can.
+pub fn check_available(addr: SocketAddr) -> Result<(), LiveError> {
+    std::net::TcpListener::bind(addr)
+        .map(drop)
+        .map_err(|source| LiveError::Unavailable { addr, source })
 }
 
 fn channel(
@@ -528,6 +543,26 @@ fn serve(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_address_in_use_is_found_and_named() {
+        let held = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = held.local_addr().unwrap();
+        let e = check_available(addr).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("live view address {addr} cannot be served")
+        );
+        let cause = std::error::Error::source(&e).expect("the bind error");
+        assert_eq!(
+            cause.downcast_ref::<std::io::Error>().map(|e| e.kind()),
+            Some(std::io::ErrorKind::AddrInUse),
+            "{cause}"
+        );
+        drop(held);
+        check_available(addr).expect("free again");
+        check_available("127.0.0.1:0".parse().unwrap()).expect("any free port");
+    }
 
     #[test]
     fn addresses_are_host_and_port() {
