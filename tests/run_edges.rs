@@ -137,7 +137,8 @@ impl OnTerminal {
     }
 
     /// What was written to the terminal, once every process on it has
-    /// closed it (at most 10 s), with the pty's CR LF as LF.
+    /// closed it (at most 10 s), with the pty's CR LF as LF and without the
+    /// echo of the typed Ctrl-C (`^C`).
     fn text(&mut self) -> String {
         if let Some(r) = self.reader.take() {
             let t0 = Instant::now();
@@ -149,7 +150,9 @@ impl OnTerminal {
             }
         }
         let b = self.output.lock().unwrap().clone();
-        String::from_utf8_lossy(&b).replace('\r', "")
+        String::from_utf8_lossy(&b)
+            .replace('\r', "")
+            .replace("^C", "")
     }
 }
 

@@ -805,7 +805,9 @@ fn forward<R: LogRecord>(
                 std::thread::sleep(Duration::from_millis(2));
                 had_subscriber = service.dynamic_config().number_of_subscribers() > 0;
             }
-            if !had_subscriber {
+            // A stop request ends the wait and is no failure: the loop
+            // sees it and ends the run before its first tick.
+            if !had_subscriber && !super::termination_requested() {
                 return Err(IpcError::NoSubscriber {
                     service: R::service(&names).to_string(),
                     waited: limit,

@@ -612,6 +612,8 @@ pub struct PlantLoop {
     last_refusal: Option<Refusal>,
     /// How long [`handshake`](Self::handshake) waits for a controller.
     attach_timeout_ns: u64,
+    /// A lockstep plant: a refused controller ends the run.
+    lockstep: bool,
     _endpoint: Endpoint,
 }
 
@@ -657,6 +659,7 @@ impl PlantLoop {
             attach_timeout_ns: opts
                 .attach_timeout
                 .map_or(STARTUP_TIMEOUT_NS, |d| d.as_nanos() as u64),
+            lockstep: exp.clock == ClockMode::Lockstep,
             _endpoint: endpoint,
         })
     }
@@ -717,8 +720,10 @@ impl PlantLoop {
     /// controller answers it, at most [`LoopOptions::attach_timeout`]
     /// (default [`STARTUP_TIMEOUT_NS`]). A controller the plant refuses
     /// (another protocol version or DOF) is told so on stderr, naming both
-    /// sides, and the plant waits on for another. `false`: the run was
-    /// stopped before it began (SIGINT/SIGTERM, a stop request).
+    /// sides, and a realtime plant waits on for another; a lockstep plant
+    /// ends at once ([`ProcessError::ControllerRefused`] at tick 0, a
+    /// configuration mismatch: exit 2). `false`: the run was stopped before
+    /// it began (SIGINT/SIGTERM, a stop request).
     pub fn handshake(&mut self) -> Result<bool, ProcessError> {
         let start = now_ns();
         let mut told: Option<Refusal> = None;
@@ -728,6 +733,9 @@ impl PlantLoop {
                 Offer::Stopped => {
                     self.interrupted = true;
                     return Ok(false);
+                }
+                Offer::Refused(refusal) if self.lockstep => {
+                    return Err(ProcessError::ControllerRefused { tick: 0, refusal });
                 }
                 Offer::Refused(r) => {
                     if told != Some(r) {
