@@ -95,7 +95,12 @@ fn a_refused_lockstep_controller_ends_the_run_at_once_with_exit_2() {
         Command::new(EXE)
             .arg("run")
             .arg(&cfg)
-            .args(["--clock", "lockstep", "--no-record", "--external-controller"])
+            .args([
+                "--clock",
+                "lockstep",
+                "--no-record",
+                "--external-controller",
+            ])
             .args(["--attach-timeout", "30"])
             .current_dir(&dir),
     );
@@ -136,7 +141,11 @@ fn a_refused_lockstep_controller_ends_the_run_at_once_with_exit_2() {
         "{}",
         text(&o)
     );
-    assert!(err.contains("plant refused the configuration"), "{}", text(&o));
+    assert!(
+        err.contains("plant refused the configuration"),
+        "{}",
+        text(&o)
+    );
     assert!(!err.contains("no controller attached"), "{}", text(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -237,7 +246,13 @@ fn stop_in_realtime_makes_the_tick_that_reads_it_missed_and_final() {
         Command::new(EXE)
             .arg("run")
             .arg(&cfg)
-            .args(["--clock", "realtime", "--duration", "20", "--external-controller"])
+            .args([
+                "--clock",
+                "realtime",
+                "--duration",
+                "20",
+                "--external-controller",
+            ])
             .arg("--out")
             .arg(&log)
             .current_dir(&dir),

@@ -306,10 +306,17 @@ mod tests {
             assert!(kill_on_second_signal(p), "slot for {p}");
         }
         assert!(!kill_on_second_signal(2_100_000_000), "all slots taken");
-        let held = |p: u32| KILL_ON_SECOND.iter().any(|s| s.load(Ordering::SeqCst) == p as i32);
+        let held = |p: u32| {
+            KILL_ON_SECOND
+                .iter()
+                .any(|s| s.load(Ordering::SeqCst) == p as i32)
+        };
         forget_on_second_signal(pids[1]);
         assert!(!held(pids[1]) && held(pids[0]));
-        assert!(kill_on_second_signal(2_100_000_000), "a freed slot is reused");
+        assert!(
+            kill_on_second_signal(2_100_000_000),
+            "a freed slot is reused"
+        );
         for &p in pids.iter().chain([&2_100_000_000]) {
             forget_on_second_signal(p);
         }
