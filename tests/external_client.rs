@@ -358,7 +358,15 @@ fn the_plant_refuses_a_client_of_another_protocol_version_naming_both() {
     let _g = serial();
     let dir = scratch_dir("ext-version");
     let (cfg, name) = experiment_copy(&dir, CONFIG, "version", "");
-    let plant = plant_alone(&cfg, &dir, "5");
+    // Realtime: that plant keeps waiting for another controller (a lockstep
+    // one ends at once with exit 2: tests/protocol_ending.rs).
+    let plant = spawn(
+        Command::new(EXE)
+            .args(["plant", "--config"])
+            .arg(&cfg)
+            .args(["--attach-timeout", "5", "--clock", "realtime"])
+            .current_dir(&dir),
+    );
     // A client that speaks protocol version 1 refuses the plant itself …
     let script = format!(
         "import sys\nfrom torqueloop_client import Client, Refused\n\
