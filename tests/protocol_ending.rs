@@ -170,9 +170,11 @@ fn stop_in_lockstep_republishes_the_awaited_state_as_final_with_nothing_missed()
     }
     assert_eq!(awaited, Some(50));
     client.stop().unwrap();
-    let last = client.next_tick().unwrap().expect("the final state");
-    let (seq, fin) = (last.seq(), last.is_final());
-    drop(last);
+    let (seq, fin) = client
+        .next_tick()
+        .unwrap()
+        .map(|last| (last.seq(), last.is_final()))
+        .expect("the final state");
     assert_eq!(
         (seq, fin),
         (50, true),
