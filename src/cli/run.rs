@@ -735,8 +735,7 @@ mod tests {
             .expect("/dev/full");
         let e = McapLog::new(std::io::BufWriter::new(full), info)
             .and_then(|mut log| log.flush())
-            .err()
-            .expect("/dev/full is full");
+            .expect_err("/dev/full is full");
         let err = recorder_error(recorder::RecordError::Log(e));
         assert_eq!(exit_code(&err), EXIT_LOOP_FAILED);
         let report = error_report(&err);

@@ -471,11 +471,11 @@ type = "hold"
         a.compute(0.0, &q, &qd, &mut oa);
         b.compute(0.0, &q, &qd, &mut ob);
         let fr = &e.plant.friction;
-        for i in 0..n {
+        for (i, &qdi) in qd.iter().enumerate().take(n) {
             let f = &e.plant_model.joints[i].friction;
             // what the plant subtracts (sim::Plant's external torque)
-            let plant = joint_friction(f, qd[i], fr.smoothing, fr.stribeck_velocity);
-            let default = joint_friction(f, qd[i], d.smoothing, d.stribeck_velocity);
+            let plant = joint_friction(f, qdi, fr.smoothing, fr.stribeck_velocity);
+            let default = joint_friction(f, qdi, d.smoothing, d.stribeck_velocity);
             assert!(
                 (plant - default).abs() > 1e-3,
                 "joint {i}: the shapes must differ"

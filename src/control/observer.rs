@@ -369,12 +369,12 @@ mod tests {
         let (q, qd) = ([0.4, 0.9], [0.21, -0.33]);
         with.momentum_terms(&q, &qd);
         without.momentum_terms(&q, &qd);
-        for i in 0..2 {
-            let f = joint_friction(&m.joints[i].friction, qd[i], 0.05, 0.37);
+        for (i, &qdi) in qd.iter().enumerate() {
+            let f = joint_friction(&m.joints[i].friction, qdi, 0.05, 0.37);
             let default = crate::model::FrictionShape::default();
             let f0 = joint_friction(
                 &m.joints[i].friction,
-                qd[i],
+                qdi,
                 default.smoothing,
                 default.stribeck_velocity,
             );

@@ -667,10 +667,10 @@ fn model_based_laws_compensate_the_model_friction() {
     a.compute(0.0, &q, &qd, &mut oa);
     b.compute(0.0, &q, &qd, &mut ob);
     let shape = crate::sim::PlantFriction::default();
-    for i in 0..7 {
+    for (i, &qdi) in qd.iter().enumerate() {
         let f = crate::dynamics::friction::joint_friction(
             &with.joints[i].friction,
-            qd[i],
+            qdi,
             shape.smoothing,
             shape.stribeck_velocity,
         );
