@@ -23,6 +23,7 @@ pub mod process;
 pub mod rt;
 pub mod safety;
 pub mod sim;
+pub mod sweep;
 pub mod trajectory;
 
 pub mod cli;

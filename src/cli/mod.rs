@@ -18,6 +18,7 @@ pub mod identify;
 pub mod jitter;
 pub mod model_cmd;
 pub mod run;
+pub mod sweep;
 
 use std::path::Path;
 
@@ -59,6 +60,9 @@ pub enum Command {
     /// Identify inertial parameters (base parameters, or a payload) from a
     /// recorded run (.mcap) by least squares.
     Identify(identify::IdentifyArgs),
+    /// Studies: gain grids and Monte Carlo of one experiment, in parallel
+    /// here or as a Slurm job array (plan, run, slurm, report).
+    Sweep(sweep::SweepArgs),
 }
 
 impl Command {
@@ -74,6 +78,7 @@ impl Command {
             Command::Jitter(args) => jitter::run(args),
             Command::Analyze(args) => analyze::run(args),
             Command::Identify(args) => identify::run(args),
+            Command::Sweep(args) => sweep::run(args),
         }
     }
 }
