@@ -186,7 +186,9 @@ fn plan(args: &PlanArgs) -> anyhow::Result<()> {
             out,
             "axis {}: {what}{}",
             a.key,
-            a.zip.as_ref().map_or(String::new(), |z| format!(" (zip {z})"))
+            a.zip
+                .as_ref()
+                .map_or(String::new(), |z| format!(" (zip {z})"))
         )?;
     }
     writeln!(out, "{:>7}  {:<16}  values", "case", "id")?;
@@ -214,13 +216,21 @@ fn run_study(args: &SweepRunArgs) -> anyhow::Result<()> {
     println!(
         "sweep {}{}: {} cases: {} done, {} failed now; {} done and {} failed before (skipped){}; {:.1} s, {:.2} cases/s; {}",
         plan.study.name,
-        if opts.shard == Shard::ALL { String::new() } else { format!(" shard {}", opts.shard) },
+        if opts.shard == Shard::ALL {
+            String::new()
+        } else {
+            format!(" shard {}", opts.shard)
+        },
         r.selected,
         r.done,
         r.failed,
         r.already_done,
         r.already_failed,
-        if r.interrupted { ", INTERRUPTED (run it again to resume)" } else { "" },
+        if r.interrupted {
+            ", INTERRUPTED (run it again to resume)"
+        } else {
+            ""
+        },
         wall,
         ran as f64 / wall.max(1e-9),
         opts.out.display()
@@ -251,7 +261,10 @@ fn slurm_job(args: &SlurmArgs) -> anyhow::Result<()> {
         cpus_per_task: args.cpus_per_task as usize,
         extra: &args.sbatch,
     });
-    let script = args.script.clone().unwrap_or_else(|| out.join("sweep.sbatch"));
+    let script = args
+        .script
+        .clone()
+        .unwrap_or_else(|| out.join("sweep.sbatch"));
     crate::sweep::casedir::write_atomic(&script, text.as_bytes())
         .map_err(|e| sweep_error(SweepError::output(&script, "cannot write the script", e)))?;
     println!(
@@ -284,12 +297,12 @@ fn slurm_job(args: &SlurmArgs) -> anyhow::Result<()> {
     if !o.status.success() {
         let why = stderr.trim();
         return if String::from_utf8_lossy(&o.stdout).trim().is_empty() {
-            bad_input(format!(
-                "sbatch refused the job ({}): {why}",
+            bad_input(format!("sbatch refused the job ({}): {why}", o.status))
+        } else {
+            Err(anyhow::anyhow!(
+                "the array job did not end well ({}): {why}",
                 o.status
             ))
-        } else {
-            Err(anyhow::anyhow!("the array job did not end well ({}): {why}", o.status))
         };
     }
     println!(
@@ -304,17 +317,29 @@ fn slurm_job(args: &SlurmArgs) -> anyhow::Result<()> {
 fn report_study(args: &ReportArgs) -> anyhow::Result<()> {
     let s = report::read(&args.dir).map_err(sweep_error)?;
     let files = report::write_tables(&s).map_err(sweep_error)?;
-    let metric = args.metric.clone().unwrap_or_else(|| report::default_metric(&s.table));
+    let metric = args
+        .metric
+        .clone()
+        .unwrap_or_else(|| report::default_metric(&s.table));
     let mut out = std::io::stdout().lock();
-    out.write_all(report::summary_text(&s, &metric, args.worst).map_err(sweep_error)?.as_bytes())?;
+    out.write_all(
+        report::summary_text(&s, &metric, args.worst)
+            .map_err(sweep_error)?
+            .as_bytes(),
+    )?;
     if let Some(by) = &args.by {
-        out.write_all(report::compare_text(&s, by, &metric).map_err(sweep_error)?.as_bytes())?;
+        out.write_all(
+            report::compare_text(&s, by, &metric)
+                .map_err(sweep_error)?
+                .as_bytes(),
+        )?;
     }
     for f in &files {
         writeln!(out, "wrote {}", f.display())?;
     }
     if !args.no_plots {
-        let (plots, skipped) = report::write_plots(&s, &metric, args.by.as_deref()).map_err(sweep_error)?;
+        let (plots, skipped) =
+            report::write_plots(&s, &metric, args.by.as_deref()).map_err(sweep_error)?;
         for p in &plots {
             writeln!(out, "wrote {}", p.display())?;
         }

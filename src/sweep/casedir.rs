@@ -51,7 +51,9 @@ pub fn dir(out: &Path, id: &str) -> PathBuf {
 /// directory, fsync, rename, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().map_or("file".into(), |n| n.to_string_lossy().into_owned());
+    let name = path
+        .file_name()
+        .map_or("file".into(), |n| n.to_string_lossy().into_owned());
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let r = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -95,14 +97,22 @@ mod tests {
         assert_eq!(status(&d), Status::Pending);
         std::fs::write(d.join(".summary.json.tmp-1"), "{").unwrap();
         std::fs::write(d.join("run.mcap.part-7"), "x").unwrap();
-        assert_eq!(status(&d), Status::Pending, "a temporary file is not a summary");
+        assert_eq!(
+            status(&d),
+            Status::Pending,
+            "a temporary file is not a summary"
+        );
         remove_leftovers(&d);
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 0);
         write_atomic(&d.join(FAILED), b"{}").unwrap();
         assert_eq!(status(&d), Status::Failed);
         write_atomic(&d.join(SUMMARY), b"{}").unwrap();
         assert_eq!(status(&d), Status::Done);
-        assert_eq!(std::fs::read_dir(&d).unwrap().count(), 2, "no temporary file left");
+        assert_eq!(
+            std::fs::read_dir(&d).unwrap().count(),
+            2,
+            "no temporary file left"
+        );
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -54,7 +54,11 @@ impl SweepError {
         !matches!(self, Self::Output { source: Some(e), .. } if e.kind() == std::io::ErrorKind::StorageFull)
     }
 
-    pub(crate) fn output(path: &std::path::Path, message: impl Into<String>, source: std::io::Error) -> Self {
+    pub(crate) fn output(
+        path: &std::path::Path,
+        message: impl Into<String>,
+        source: std::io::Error,
+    ) -> Self {
         Self::Output {
             path: path.display().to_string(),
             message: message.into(),

@@ -50,7 +50,10 @@ pub fn of_run(run: &RunAnalysis) -> Figures {
     };
     Figures {
         settling_time_max_s: settling_max,
-        overshoot_max_pct: stepped.iter().filter_map(|&j| overshoot[j]).reduce(f64::max),
+        overshoot_max_pct: stepped
+            .iter()
+            .filter_map(|&j| overshoot[j])
+            .reduce(f64::max),
         settling_time_s: settling,
         overshoot_pct: overshoot,
     }
@@ -98,15 +101,20 @@ mod tests {
 
     #[test]
     fn a_damped_oscillation_settles_and_overshoots() {
-        // e(t) = e^{-ζωt} cos(ω_d t), ζ = 0.3, ω = 10 rad/s
+        // the error of a second-order step response, ζ = 0.3, ω = 10 rad/s:
+        // e(t) = e^{-ζωt} (cos ω_d t + ζ/√(1−ζ²) sin ω_d t)
         let (z, w) = (0.3f64, 10.0f64);
-        let wd = w * (1.0 - z * z).sqrt();
-        let e = series(|t| (-z * w * t).exp() * (wd * t).cos(), 3000);
+        let r = (1.0 - z * z).sqrt();
+        let wd = w * r;
+        let e = series(
+            |t| (-z * w * t).exp() * ((wd * t).cos() + z / r * (wd * t).sin()),
+            3000,
+        );
         let (ts, os) = joint_figures(&e);
-        // the envelope e^{-ζωt} reaches 2 % at ln(50)/(ζω) ≈ 1.30 s; the
-        // last excursion outside the band is at or before that
+        // the envelope e^{-ζωt}/√(1−ζ²) reaches 2 % at ln(50/√(1−ζ²))/(ζω)
+        // ≈ 1.32 s; the last excursion outside the band is at or before that
         let ts = ts.unwrap();
-        assert!(ts > 0.9 && ts < 1.31, "{ts}");
+        assert!(ts > 0.9 && ts < 1.33, "{ts}");
         // the first undershoot is at ω_d t = π: e^{-ζπ/√(1−ζ²)} ≈ 37.2 %
         let want = 100.0 * (-z * std::f64::consts::PI / (1.0 - z * z).sqrt()).exp();
         assert!((os.unwrap() - want).abs() < 0.2, "{os:?} vs {want}");

@@ -266,8 +266,7 @@ impl Study {
                 return Err(at(
                     &["sweep", "samples"],
                     None,
-                    "`samples` is the number of draws of the random axes, and there is none"
-                        .into(),
+                    "`samples` is the number of draws of the random axes, and there is none".into(),
                 ));
             }
             (_, Some(0)) => {
@@ -351,7 +350,10 @@ const RESERVED: &[(&str, &str)] = &[
 
 fn validate_axis(key: String, line: Option<usize>, a: RawAxis) -> Result<Axis, String> {
     let segments: Vec<String> = key.split('.').map(str::to_string).collect();
-    if segments.iter().any(|s| s.trim().is_empty() || s.trim() != s) {
+    if segments
+        .iter()
+        .any(|s| s.trim().is_empty() || s.trim() != s)
+    {
         return Err("the key must be dotted names without spaces, e.g. controller.kp".into());
     }
     if let Some((_, why)) = RESERVED.iter().find(|(k, _)| *k == key) {
@@ -368,7 +370,10 @@ fn validate_axis(key: String, line: Option<usize>, a: RawAxis) -> Result<Axis, S
         }
         kinds.push(AxisKind::Grid(v));
     }
-    for (name, r, geometric) in [("linspace", a.linspace, false), ("logspace", a.logspace, true)] {
+    for (name, r, geometric) in [
+        ("linspace", a.linspace, false),
+        ("logspace", a.logspace, true),
+    ] {
         let Some(r) = r else { continue };
         finite(name, &[r.from, r.to])?;
         if r.num == 0 {
@@ -521,7 +526,11 @@ uniform = { low = 0.0, high = 2.0 }
         assert_eq!(s.axes[1].line, Some(12));
         assert_eq!(
             s.axes[1].kind,
-            AxisKind::Grid(vec![Value::Float(0.0), Value::Float(0.5), Value::Float(1.0)])
+            AxisKind::Grid(vec![
+                Value::Float(0.0),
+                Value::Float(0.5),
+                Value::Float(1.0)
+            ])
         );
         assert_eq!(s.dimensions(), vec![vec![0], vec![1]]);
         assert_eq!(s.case_count(), Some(2 * 3 * 4));
@@ -555,28 +564,83 @@ zip = "g"
         assert_eq!(s.case_count(), Some(9));
         let bad = text.replace("values = [\"p\", \"q\", \"r\"]", "values = [\"p\"]");
         let e = load(&bad).unwrap_err().to_string();
-        assert!(e.contains("s.toml:5: axis.zip: zip group \"g\": a.x has 3 values, a.z has 1"), "{e}");
+        assert!(
+            e.contains("s.toml:5: axis.zip: zip group \"g\": a.x has 3 values, a.z has 1"),
+            "{e}"
+        );
     }
 
     #[test]
     fn bad_files_name_file_line_and_key() {
         // (replace, with, text the message must contain)
         let cases: &[(&str, &str, &str)] = &[
-            ("name = \"t\"", "name = \"a b\"", "s.toml:2: sweep.name: \"a b\" must be"),
-            ("seed = 3", "seed = 3\nspeed = 1", "s.toml:5: sweep.speed: unknown field"),
+            (
+                "name = \"t\"",
+                "name = \"a b\"",
+                "s.toml:2: sweep.name: \"a b\" must be",
+            ),
+            (
+                "seed = 3",
+                "seed = 3\nspeed = 1",
+                "s.toml:5: sweep.speed: unknown field",
+            ),
             ("seed = 3", "seed = -1", "s.toml:4: sweep.seed"),
-            ("samples = 4", "samples = 0", "s.toml:5: sweep.samples: must be ≥ 1"),
-            ("samples = 4\n", "", "s.toml:1: sweep: random axes need `samples"),
-            ("values = [1.0, 2.0]", "values = []", "s.toml:8: axis.key: axis 0 (controller.kp): values: must not be empty"),
-            ("values = [1.0, 2.0]", "values = [1.0]\nuniform = { low = 0.0, high = 1.0 }", "needs exactly one of"),
-            ("num = 3", "num = 0", "s.toml:12: axis.key: axis 1 (controller.kd): linspace.num: must be ≥ 1"),
+            (
+                "samples = 4",
+                "samples = 0",
+                "s.toml:5: sweep.samples: must be ≥ 1",
+            ),
+            (
+                "samples = 4\n",
+                "",
+                "s.toml:1: sweep: random axes need `samples",
+            ),
+            (
+                "values = [1.0, 2.0]",
+                "values = []",
+                "s.toml:8: axis.key: axis 0 (controller.kp): values: must not be empty",
+            ),
+            (
+                "values = [1.0, 2.0]",
+                "values = [1.0]\nuniform = { low = 0.0, high = 1.0 }",
+                "needs exactly one of",
+            ),
+            (
+                "num = 3",
+                "num = 0",
+                "s.toml:12: axis.key: axis 1 (controller.kd): linspace.num: must be ≥ 1",
+            ),
             ("num = 3", "num = 3, step = 2", "unknown field `step`"),
-            ("low = 0.0, high = 2.0", "low = 2.0, high = 2.0", "s.toml:16: axis.key: axis 2 (plant.payload.mass): uniform: low must be < high"),
-            ("key = \"controller.kd\"", "key = \"controller.kp\"", "s.toml:12: axis.key: controller.kp: a second axis"),
-            ("key = \"controller.kd\"", "key = \"experiment.name\"", "cannot be an axis"),
-            ("key = \"controller.kd\"", "key = \"controller..kd\"", "dotted names"),
-            ("seed = 3", "seed = 3\nduration = -1.0", "s.toml:5: sweep.duration: must be a positive"),
-            ("seed = 3", "seed = 3\nkeep = \"all\"", "s.toml:5: sweep.keep: unknown variant `all`"),
+            (
+                "low = 0.0, high = 2.0",
+                "low = 2.0, high = 2.0",
+                "s.toml:16: axis.key: axis 2 (plant.payload.mass): uniform: low must be < high",
+            ),
+            (
+                "key = \"controller.kd\"",
+                "key = \"controller.kp\"",
+                "s.toml:12: axis.key: controller.kp: a second axis",
+            ),
+            (
+                "key = \"controller.kd\"",
+                "key = \"experiment.name\"",
+                "cannot be an axis",
+            ),
+            (
+                "key = \"controller.kd\"",
+                "key = \"controller..kd\"",
+                "dotted names",
+            ),
+            (
+                "seed = 3",
+                "seed = 3\nduration = -1.0",
+                "s.toml:5: sweep.duration: must be a positive",
+            ),
+            (
+                "seed = 3",
+                "seed = 3\nkeep = \"all\"",
+                "s.toml:5: sweep.keep: unknown variant `all`",
+            ),
         ];
         for (from, to, want) in cases {
             assert!(GOOD.contains(from), "{from}");
@@ -588,6 +652,9 @@ zip = "g"
         }
         let grid_only = GOOD.replace("uniform = { low = 0.0, high = 2.0 }", "values = [1.0]");
         let e = load(&grid_only).unwrap_err().to_string();
-        assert!(e.contains("s.toml:5: sweep.samples: `samples` is the number of draws"), "{e}");
+        assert!(
+            e.contains("s.toml:5: sweep.samples: `samples` is the number of draws"),
+            "{e}"
+        );
     }
 }

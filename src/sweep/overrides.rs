@@ -201,18 +201,34 @@ stiffness = 2.0
         set(&mut t, &segs("controller.kp"), Value::Float(5.0)).unwrap();
         set(&mut t, &segs("controller.law"), Value::String("ct".into())).unwrap();
         set(&mut t, &segs("plant.payload.mass"), Value::Float(2.0)).unwrap();
-        set(&mut t, &segs("environment.plane.1.stiffness"), Value::Float(9.0)).unwrap();
+        set(
+            &mut t,
+            &segs("environment.plane.1.stiffness"),
+            Value::Float(9.0),
+        )
+        .unwrap();
         assert_eq!(t["controller"]["kp"], Value::Float(5.0));
         assert_eq!(t["controller"]["law"].as_str(), Some("ct"));
         assert_eq!(t["plant"]["payload"]["mass"], Value::Float(2.0));
         assert_eq!(t["environment"]["plane"][1]["stiffness"], Value::Float(9.0));
         assert_eq!(t["environment"]["plane"][0]["stiffness"], Value::Float(1.0));
-        let e = set(&mut t, &segs("environment.plane.2.stiffness"), Value::Float(1.0)).unwrap_err();
-        assert!(e.contains("environment.plane: index 2 is out of range (the array has 2"), "{e}");
+        let e = set(
+            &mut t,
+            &segs("environment.plane.2.stiffness"),
+            Value::Float(1.0),
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("environment.plane: index 2 is out of range (the array has 2"),
+            "{e}"
+        );
         let e = set(&mut t, &segs("environment.plane.x"), Value::Float(1.0)).unwrap_err();
         assert!(e.contains("is an array: index"), "{e}");
         let e = set(&mut t, &segs("plant.wall.0.x"), Value::Float(1.0)).unwrap_err();
-        assert!(e.contains("plant.wall: the experiment has no array here"), "{e}");
+        assert!(
+            e.contains("plant.wall: the experiment has no array here"),
+            "{e}"
+        );
         let e = set(&mut t, &segs("controller.kp.x"), Value::Float(1.0)).unwrap_err();
         assert!(e.contains("controller.kp is a float, not a table"), "{e}");
     }
@@ -221,11 +237,16 @@ stiffness = 2.0
     fn ids_do_not_depend_on_key_order_and_change_with_any_value() {
         let a: Table = "[x]\na = 1\nb = 2.5\n[y]\nc = \"s\"\n".parse().unwrap();
         let b: Table = "[y]\nc = \"s\"\n[x]\nb = 2.5\na = 1\n".parse().unwrap();
-        assert_eq!(canonical(&Value::Table(a.clone())), r#"{"x":{"a":1,"b":2.5},"y":{"c":"s"}}"#);
+        assert_eq!(
+            canonical(&Value::Table(a.clone())),
+            r#"{"x":{"a":1,"b":2.5},"y":{"c":"s"}}"#
+        );
         assert_eq!(case_id(&a, 1), case_id(&b, 1));
         assert_eq!(case_id(&a, 1).len(), CASE_ID_LEN);
         assert_ne!(case_id(&a, 1), case_id(&a, 2));
-        let c: Table = "[x]\na = 1\nb = 2.5000000001\n[y]\nc = \"s\"\n".parse().unwrap();
+        let c: Table = "[x]\na = 1\nb = 2.5000000001\n[y]\nc = \"s\"\n"
+            .parse()
+            .unwrap();
         assert_ne!(case_id(&a, 1), case_id(&c, 1));
         // an integer and a float of the same value are different configurations
         let d: Table = "[x]\na = 1.0\nb = 2.5\n[y]\nc = \"s\"\n".parse().unwrap();
@@ -241,7 +262,13 @@ stiffness = 2.0
             .unwrap()
             .insert("payload_file".into(), Value::String("/abs/p.toml".into()));
         absolutize_paths(&mut t, Path::new("/base/dir"));
-        assert_eq!(t["experiment"]["robot"].as_str(), Some("/base/dir/robots/x.toml"));
-        assert_eq!(t["controller_model"]["payload_file"].as_str(), Some("/abs/p.toml"));
+        assert_eq!(
+            t["experiment"]["robot"].as_str(),
+            Some("/base/dir/robots/x.toml")
+        );
+        assert_eq!(
+            t["controller_model"]["payload_file"].as_str(),
+            Some("/abs/p.toml")
+        );
     }
 }

@@ -151,8 +151,12 @@ impl Plan {
             key: format!("sweep.{key}"),
             message: m,
         };
-        overrides::set(&mut t, &seg("experiment.clock"), Value::String(clock.into()))
-            .map_err(|m| sweep_err("experiment", m))?;
+        overrides::set(
+            &mut t,
+            &seg("experiment.clock"),
+            Value::String(clock.into()),
+        )
+        .map_err(|m| sweep_err("experiment", m))?;
         if let Some(d) = self.study.duration {
             overrides::set(&mut t, &seg("experiment.duration"), Value::Float(d))
                 .map_err(|m| sweep_err("duration", m))?;
@@ -199,7 +203,8 @@ impl Plan {
 
     /// Checks one case with the experiment's own loader.
     pub fn check_case(&self, case: &Case) -> Result<(), SweepError> {
-        let name = super::identity::case_experiment_name(&self.study.name, &case.id, std::process::id());
+        let name =
+            super::identity::case_experiment_name(&self.study.name, &case.id, std::process::id());
         let text = self.config_text(case, &name)?;
         let o = Overrides {
             clock: Some(self.study.clock),
@@ -276,7 +281,10 @@ impl Plan {
                     })
                 })
                 .collect();
-            handles.into_iter().map(|h| h.join().ok().flatten()).collect()
+            handles
+                .into_iter()
+                .map(|h| h.join().ok().flatten())
+                .collect()
         });
         match errors.into_iter().flatten().min_by_key(|(i, _)| *i) {
             Some((_, e)) => Err(e),
@@ -332,7 +340,10 @@ mod tests {
         let v: Vec<(f64, f64)> = (0..6)
             .map(|i| {
                 let c = p.case(i).unwrap();
-                (c.values[0].as_float().unwrap(), c.values[1].as_float().unwrap())
+                (
+                    c.values[0].as_float().unwrap(),
+                    c.values[1].as_float().unwrap(),
+                )
             })
             .collect();
         assert_eq!(v[0], (50.0, 5.0));
@@ -374,7 +385,10 @@ mod tests {
         let p = plan(GRID, "").unwrap();
         let c = p.case(0).unwrap();
         let t = p.resolved(&c.values).unwrap();
-        assert_eq!(t["experiment"]["robot"].as_str(), Some("robots/planar2r.toml"));
+        assert_eq!(
+            t["experiment"]["robot"].as_str(),
+            Some("robots/planar2r.toml")
+        );
         let text = p.config_text(&c, "n").unwrap();
         let written: Table = toml::from_str(&text).unwrap();
         assert_eq!(
@@ -388,16 +402,37 @@ mod tests {
     #[test]
     fn refused_cases_name_the_sweep_line_and_the_axis() {
         let bad_key = "[[axis]]\nkey = \"controller.kpp\"\nvalues = [1.0]\n";
-        let e = plan(bad_key, "").unwrap().check_all(2).unwrap_err().to_string();
-        assert!(e.contains("test.toml:6: axis controller.kpp: case 0 (controller.kpp = 1.0)"), "{e}");
+        let e = plan(bad_key, "")
+            .unwrap()
+            .check_all(2)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test.toml:6: axis controller.kpp: case 0 (controller.kpp = 1.0)"),
+            "{e}"
+        );
         assert!(e.contains("unknown field `kpp`"), "{e}");
         let bad_value = "[[axis]]\nkey = \"controller.kp\"\nvalues = [10.0, 20.0, -1.0]\n";
-        let e = plan(bad_value, "").unwrap().check_all(2).unwrap_err().to_string();
-        assert!(e.contains("test.toml:6: axis controller.kp: case 2 (controller.kp = -1.0)"), "{e}");
+        let e = plan(bad_value, "")
+            .unwrap()
+            .check_all(2)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test.toml:6: axis controller.kp: case 2 (controller.kp = -1.0)"),
+            "{e}"
+        );
         let e = plan(GRID, "duration = 1e-12").unwrap().check_all(1);
         assert!(e.is_ok() || e.unwrap_err().to_string().contains("sweep.duration"));
         let bad_index = "[[axis]]\nkey = \"environment.plane.0.stiffness\"\nvalues = [1.0]\n";
-        let e = plan(bad_index, "").unwrap().case(0).unwrap_err().to_string();
-        assert!(e.contains("test.toml:6: axis environment.plane.0.stiffness: "), "{e}");
+        let e = plan(bad_index, "")
+            .unwrap()
+            .case(0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("test.toml:6: axis environment.plane.0.stiffness: "),
+            "{e}"
+        );
     }
 }

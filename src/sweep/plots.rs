@@ -37,11 +37,17 @@ fn palette(k: usize) -> RGBColor {
 fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if lo > hi {
         return None;
     }
-    let pad = if hi > lo { 0.05 * (hi - lo) } else { lo.abs().max(1.0) * 0.05 };
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        lo.abs().max(1.0) * 0.05
+    };
     Some((lo - pad, hi + pad))
 }
 
@@ -54,7 +60,13 @@ pub struct Group {
 /// The metric against a numeric axis: every case a dot, and with
 /// `mean_line` the mean per x as a line (a grid axis; a sampled
 /// parameter gets the dots only: a scatter plot).
-pub fn xy(path: &Path, title: &str, (x, y): (&str, &str), groups: &[Group], mean_line: bool) -> Res<PathBuf> {
+pub fn xy(
+    path: &Path,
+    title: &str,
+    (x, y): (&str, &str),
+    groups: &[Group],
+    mean_line: bool,
+) -> Res<PathBuf> {
     crate::analysis::plots::register_font();
     let all = || groups.iter().flat_map(|g| g.points.iter());
     let (Some((x0, x1)), Some((y0, y1))) = (range(all().map(|p| p.0)), range(all().map(|p| p.1)))
@@ -80,7 +92,11 @@ pub fn xy(path: &Path, title: &str, (x, y): (&str, &str), groups: &[Group], mean
     for (k, g) in groups.iter().enumerate() {
         let c = palette(k);
         chart
-            .draw_series(g.points.iter().map(|&p| Circle::new(p, 3, c.mix(0.45).filled())))
+            .draw_series(
+                g.points
+                    .iter()
+                    .map(|&p| Circle::new(p, 3, c.mix(0.45).filled())),
+            )
             .map_err(err)?;
         if !mean_line {
             if groups.len() > 1 {
@@ -93,7 +109,12 @@ pub fn xy(path: &Path, title: &str, (x, y): (&str, &str), groups: &[Group], mean
             }
             continue;
         }
-        let mut xs: Vec<f64> = g.points.iter().map(|p| p.0).filter(|v| v.is_finite()).collect();
+        let mut xs: Vec<f64> = g
+            .points
+            .iter()
+            .map(|p| p.0)
+            .filter(|v| v.is_finite())
+            .collect();
         xs.sort_by(f64::total_cmp);
         xs.dedup();
         let mean: Vec<(f64, f64)> = xs
@@ -112,8 +133,9 @@ pub fn xy(path: &Path, title: &str, (x, y): (&str, &str), groups: &[Group], mean
             .draw_series(LineSeries::new(mean, c.stroke_width(2)))
             .map_err(err)?;
         if groups.len() > 1 {
-            s.label(g.name.clone())
-                .legend(move |(a, b)| PathElement::new(vec![(a, b), (a + 20, b)], c.stroke_width(2)));
+            s.label(g.name.clone()).legend(move |(a, b)| {
+                PathElement::new(vec![(a, b), (a + 20, b)], c.stroke_width(2))
+            });
         }
     }
     if groups.len() > 1 {
@@ -145,14 +167,25 @@ pub fn heatmap(
     root.fill(&WHITE).map_err(err)?;
     let (nx, ny) = (xs.len(), ys.len());
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{title} (blue {lo:.3e} … red {hi:.3e})"), (FONT, 18))
+        .caption(
+            format!("{title} (blue {lo:.3e} … red {hi:.3e})"),
+            (FONT, 18),
+        )
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(80)
-        .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)
+        .build_cartesian_2d(-0.5..nx as f64 - 0.5, -0.5..ny as f64 - 0.5)
         .map_err(err)?;
-    let xl = |v: &f64| xs.get(v.floor() as usize).cloned().unwrap_or_default();
-    let yl = |v: &f64| ys.get(v.floor() as usize).cloned().unwrap_or_default();
+    // cell i is centred on i: label the integer ticks only
+    let at = |names: &[String], v: f64| {
+        let i = v.round();
+        if (v - i).abs() > 1e-6 || i < 0.0 {
+            return String::new();
+        }
+        names.get(i as usize).cloned().unwrap_or_default()
+    };
+    let xl = |v: &f64| at(xs, *v);
+    let yl = |v: &f64| at(ys, *v);
     chart
         .configure_mesh()
         .disable_mesh()
@@ -166,7 +199,11 @@ pub fn heatmap(
         .draw()
         .map_err(err)?;
     let color = |v: f64| {
-        let t = if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 0.5 };
+        let t = if hi > lo {
+            ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
         RGBColor((40.0 + 215.0 * t) as u8, 60, (255.0 - 215.0 * t) as u8)
     };
     for (i, col) in z.iter().enumerate() {
@@ -177,7 +214,10 @@ pub fn heatmap(
             };
             chart
                 .draw_series(std::iter::once(Rectangle::new(
-                    [(i as f64, j as f64), (i as f64 + 1.0, j as f64 + 1.0)],
+                    [
+                        (i as f64 - 0.5, j as f64 - 0.5),
+                        (i as f64 + 0.5, j as f64 + 0.5),
+                    ],
                     style,
                 )))
                 .map_err(err)?;
@@ -188,7 +228,12 @@ pub fn heatmap(
 }
 
 /// The histogram (left) and the empirical CDF (right) of each group's values.
-pub fn histogram_cdf(path: &Path, title: &str, x: &str, groups: &[(String, Vec<f64>)]) -> Res<PathBuf> {
+pub fn histogram_cdf(
+    path: &Path,
+    title: &str,
+    x: &str,
+    groups: &[(String, Vec<f64>)],
+) -> Res<PathBuf> {
     crate::analysis::plots::register_font();
     let Some((x0, x1)) = range(groups.iter().flat_map(|g| g.1.iter().copied())) else {
         return Err("no finite values to plot".into());
@@ -216,7 +261,12 @@ pub fn histogram_cdf(path: &Path, title: &str, x: &str, groups: &[(String, Vec<f
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, 0.0..top * 1.05)
         .map_err(err)?;
-    h.configure_mesh().x_desc(x).y_desc("cases").label_style((FONT, 13)).draw().map_err(err)?;
+    h.configure_mesh()
+        .x_desc(x)
+        .y_desc("cases")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
     for (k, c) in counts.iter().enumerate() {
         let col = palette(k);
         h.draw_series(c.iter().enumerate().map(|(b, &n)| {
@@ -231,18 +281,29 @@ pub fn histogram_cdf(path: &Path, title: &str, x: &str, groups: &[(String, Vec<f
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, 0.0..1.0)
         .map_err(err)?;
-    cdf.configure_mesh().x_desc(x).y_desc("fraction of cases ≤ x").label_style((FONT, 13)).draw().map_err(err)?;
+    cdf.configure_mesh()
+        .x_desc(x)
+        .y_desc("fraction of cases ≤ x")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
     for (k, (name, v)) in groups.iter().enumerate() {
         let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
         s.sort_by(f64::total_cmp);
         let n = s.len().max(1) as f64;
-        let pts: Vec<(f64, f64)> = s.iter().enumerate().map(|(i, &x)| (x, (i + 1) as f64 / n)).collect();
+        let pts: Vec<(f64, f64)> = s
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| (x, (i + 1) as f64 / n))
+            .collect();
         let col = palette(k);
-        let series = cdf.draw_series(LineSeries::new(pts, col.stroke_width(2))).map_err(err)?;
+        let series = cdf
+            .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+            .map_err(err)?;
         if groups.len() > 1 {
-            series
-                .label(name.clone())
-                .legend(move |(a, b)| PathElement::new(vec![(a, b), (a + 20, b)], col.stroke_width(2)));
+            series.label(name.clone()).legend(move |(a, b)| {
+                PathElement::new(vec![(a, b), (a + 20, b)], col.stroke_width(2))
+            });
         }
     }
     if groups.len() > 1 {

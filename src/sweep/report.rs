@@ -55,12 +55,23 @@ pub fn read(dir: &Path) -> Result<Study, SweepError> {
         Some(Ok(l)) => serde_json::from_str(&l).map_err(|e| line_err(0, e.to_string()))?,
         _ => return Err(bad(&mpath, "empty manifest".into())),
     };
-    if header.get("manifest").and_then(Json::as_u64) != Some(super::manifest::MANIFEST_VERSION as u64) {
-        return Err(bad(&mpath, "not a manifest of this version of torqueloop".into()));
+    if header.get("manifest").and_then(Json::as_u64)
+        != Some(super::manifest::MANIFEST_VERSION as u64)
+    {
+        return Err(bad(
+            &mpath,
+            "not a manifest of this version of torqueloop".into(),
+        ));
     }
     let axes = header["axes"].as_array().cloned().unwrap_or_default();
-    let axis_keys: Vec<String> = axes.iter().map(|a| a["key"].as_str().unwrap_or("?").to_string()).collect();
-    let axis_kinds: Vec<String> = axes.iter().map(|a| a["kind"].as_str().unwrap_or("?").to_string()).collect();
+    let axis_keys: Vec<String> = axes
+        .iter()
+        .map(|a| a["key"].as_str().unwrap_or("?").to_string())
+        .collect();
+    let axis_kinds: Vec<String> = axes
+        .iter()
+        .map(|a| a["kind"].as_str().unwrap_or("?").to_string())
+        .collect();
     let mut records = Vec::new();
     for (k, l) in lines.enumerate() {
         let l = l.map_err(|e| line_err(k + 1, e.to_string()))?;
@@ -84,7 +95,12 @@ pub fn read(dir: &Path) -> Result<Study, SweepError> {
             }
             casedir::Status::Failed => {
                 let f = read_json(&cdir.join(casedir::FAILED)).unwrap_or(Json::Null);
-                r.failed = Some(f["reason"].as_str().unwrap_or("(no reason recorded)").to_string());
+                r.failed = Some(
+                    f["reason"]
+                        .as_str()
+                        .unwrap_or("(no reason recorded)")
+                        .to_string(),
+                );
                 r.summary = f.get("summary").filter(|s| !s.is_null()).cloned();
             }
             casedir::Status::Pending => {}
@@ -104,9 +120,13 @@ pub fn read(dir: &Path) -> Result<Study, SweepError> {
 /// Writes `table.csv` and `table.jsonl`.
 pub fn write_tables(s: &Study) -> Result<Vec<PathBuf>, SweepError> {
     let mut out = Vec::new();
-    for (name, text) in [("table.csv", s.table.csv()), ("table.jsonl", s.table.json_lines())] {
+    for (name, text) in [
+        ("table.csv", s.table.csv()),
+        ("table.jsonl", s.table.json_lines()),
+    ] {
         let p = s.dir.join(name);
-        casedir::write_atomic(&p, text.as_bytes()).map_err(|e| SweepError::output(&p, "cannot write", e))?;
+        casedir::write_atomic(&p, text.as_bytes())
+            .map_err(|e| SweepError::output(&p, "cannot write", e))?;
         out.push(p);
     }
     Ok(out)
@@ -150,12 +170,27 @@ pub fn summary_text(s: &Study, metric: &str, worst: usize) -> Result<String, Swe
         count("pending")
     );
     let Some(m) = col(metric) else {
-        return Err(bad(&s.dir, format!("no column {metric:?} in the table (columns: {})", t.columns.join(", "))));
+        return Err(bad(
+            &s.dir,
+            format!(
+                "no column {metric:?} in the table (columns: {})",
+                t.columns.join(", ")
+            ),
+        ));
     };
     let clock = s.header["clock"].as_str().unwrap_or("lockstep");
-    let mut ranked: Vec<&Vec<Cell>> = t.rows.iter().filter(|r| cell_text(&r[status]) != "pending").collect();
+    let mut ranked: Vec<&Vec<Cell>> = t
+        .rows
+        .iter()
+        .filter(|r| cell_text(&r[status]) != "pending")
+        .collect();
     ranked.sort_by(|a, b| {
-        let key = |r: &Vec<Cell>| (cell_text(&r[status]) == "failed", r[m].number().unwrap_or(f64::INFINITY));
+        let key = |r: &Vec<Cell>| {
+            (
+                cell_text(&r[status]) == "failed",
+                r[m].number().unwrap_or(f64::INFINITY),
+            )
+        };
         let (fa, va) = key(a);
         let (fb, vb) = key(b);
         fb.cmp(&fa).then(vb.total_cmp(&va))
@@ -173,7 +208,12 @@ pub fn summary_text(s: &Study, metric: &str, worst: usize) -> Result<String, Swe
             "failed" => format!("FAILED: {}", cell_text(&r[reason])),
             _ => format!("{metric} = {}", cell_text(&r[m])),
         };
-        let _ = writeln!(out, "  case {} [{id}] {}: {what}", cell_text(&r[0]), values.join(", "));
+        let _ = writeln!(
+            out,
+            "  case {} [{id}] {}: {what}",
+            cell_text(&r[0]),
+            values.join(", ")
+        );
         let _ = writeln!(
             out,
             "    re-run: torqueloop run {} --clock {clock} --out {id}.mcap",
@@ -187,7 +227,10 @@ pub fn summary_text(s: &Study, metric: &str, worst: usize) -> Result<String, Swe
 pub fn compare_text(s: &Study, by: &str, metric: &str) -> Result<String, SweepError> {
     let t = &s.table;
     let (Some(b), Some(m)) = (t.column(by), t.column(metric)) else {
-        return Err(bad(&s.dir, format!("--by {by:?} / metric {metric:?}: no such column")));
+        return Err(bad(
+            &s.dir,
+            format!("--by {by:?} / metric {metric:?}: no such column"),
+        ));
     };
     let status = t.column("status").unwrap_or(2);
     let mut groups: Vec<(String, Vec<f64>, usize, usize)> = Vec::new();
@@ -209,10 +252,17 @@ pub fn compare_text(s: &Study, by: &str, metric: &str) -> Result<String, SweepEr
     }
     let mut out = String::new();
     let _ = writeln!(out, "{metric} by {by}:");
-    let _ = writeln!(out, "  {:<24} {:>6} {:>6} {:>12} {:>12} {:>12} {:>12}", by, "cases", "failed", "mean", "median", "p90", "max");
+    let _ = writeln!(
+        out,
+        "  {:<24} {:>6} {:>6} {:>12} {:>12} {:>12} {:>12}",
+        by, "cases", "failed", "mean", "median", "p90", "max"
+    );
     for (g, mut v, n, f) in groups {
         v.sort_by(f64::total_cmp);
-        let q = |p: f64| v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied();
+        let q = |p: f64| {
+            v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+                .copied()
+        };
         let mean = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
         let f3 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.4e}"));
         let _ = writeln!(
@@ -232,7 +282,11 @@ pub fn compare_text(s: &Study, by: &str, metric: &str) -> Result<String, SweepEr
 
 /// The figures: into `<dir>/plots/`. Returns the files written and the
 /// figures that could not be drawn (with why).
-pub fn write_plots(s: &Study, metric: &str, by: Option<&str>) -> Result<(Vec<PathBuf>, Vec<String>), SweepError> {
+pub fn write_plots(
+    s: &Study,
+    metric: &str,
+    by: Option<&str>,
+) -> Result<(Vec<PathBuf>, Vec<String>), SweepError> {
     let t = &s.table;
     let pdir = s.dir.join("plots");
     std::fs::create_dir_all(&pdir).map_err(|e| SweepError::output(&pdir, "cannot create", e))?;
@@ -240,8 +294,15 @@ pub fn write_plots(s: &Study, metric: &str, by: Option<&str>) -> Result<(Vec<Pat
         return Ok((Vec::new(), vec![format!("no column {metric}")]));
     };
     let status = t.column("status").unwrap_or(2);
-    let done: Vec<&Vec<Cell>> = t.rows.iter().filter(|r| cell_text(&r[status]) == "done").collect();
-    let group_of = |r: &Vec<Cell>| by.and_then(|b| t.column(b)).map_or(String::new(), |c| cell_text(&r[c]));
+    let done: Vec<&Vec<Cell>> = t
+        .rows
+        .iter()
+        .filter(|r| cell_text(&r[status]) == "done")
+        .collect();
+    let group_of = |r: &Vec<Cell>| {
+        by.and_then(|b| t.column(b))
+            .map_or(String::new(), |c| cell_text(&r[c]))
+    };
     let mut names: Vec<String> = Vec::new();
     for r in &done {
         let g = group_of(r);
@@ -255,10 +316,12 @@ pub fn write_plots(s: &Study, metric: &str, by: Option<&str>) -> Result<(Vec<Pat
         .axis_keys
         .iter()
         .enumerate()
-        .filter(|(k, key)| Some(key.as_str()) != by && t.column(key).is_some() && {
-            let c = t.column(key).unwrap_or(0);
-            let _ = k;
-            done.iter().any(|r| r[c].number().is_some())
+        .filter(|(k, key)| {
+            Some(key.as_str()) != by && t.column(key).is_some() && {
+                let c = t.column(key).unwrap_or(0);
+                let _ = k;
+                done.iter().any(|r| r[c].number().is_some())
+            }
         })
         .map(|(k, key)| (k, key, s.axis_kinds[k] == "grid"))
         .collect();
@@ -289,7 +352,10 @@ pub fn write_plots(s: &Study, metric: &str, by: Option<&str>) -> Result<(Vec<Pat
     }
     let grids: Vec<&String> = numeric_axes.iter().filter(|a| a.2).map(|a| a.1).collect();
     if grids.len() == 2 && by.is_none() {
-        let (cx, cy) = (t.column(grids[0]).unwrap_or(0), t.column(grids[1]).unwrap_or(0));
+        let (cx, cy) = (
+            t.column(grids[0]).unwrap_or(0),
+            t.column(grids[1]).unwrap_or(0),
+        );
         let values = |c: usize| {
             let mut v: Vec<f64> = done.iter().filter_map(|r| r[c].number()).collect();
             v.sort_by(f64::total_cmp);
@@ -330,10 +396,21 @@ pub fn write_plots(s: &Study, metric: &str, by: Option<&str>) -> Result<(Vec<Pat
     if s.axis_kinds.iter().any(|k| k == "random") {
         let groups: Vec<(String, Vec<f64>)> = names
             .iter()
-            .map(|n| (n.clone(), done.iter().filter(|r| &group_of(r) == n).filter_map(|r| r[m].number()).collect()))
+            .map(|n| {
+                (
+                    n.clone(),
+                    done.iter()
+                        .filter(|r| &group_of(r) == n)
+                        .filter_map(|r| r[m].number())
+                        .collect(),
+                )
+            })
             .collect();
         let p = pdir.join(format!("{}_histogram_cdf.png", safe(metric)));
-        push(plots::histogram_cdf(&p, &format!("{metric} over the draws"), metric, &groups), p.display().to_string());
+        push(
+            plots::histogram_cdf(&p, &format!("{metric} over the draws"), metric, &groups),
+            p.display().to_string(),
+        );
     }
     Ok((files, skipped))
 }

@@ -262,7 +262,9 @@ fn attempt(plan: &Plan, case: &Case, dir: &Path) -> Result<Outcome, SweepError> 
         });
     }
     let started = Instant::now();
-    let out = cmd.output().map_err(io("cannot start `torqueloop run`", dir))?;
+    let out = cmd
+        .output()
+        .map_err(io("cannot start `torqueloop run`", dir))?;
     let wall_s = started.elapsed().as_secs_f64();
     if termination_requested() {
         let _ = std::fs::remove_file(&part);
@@ -284,7 +286,10 @@ fn attempt(plan: &Plan, case: &Case, dir: &Path) -> Result<Outcome, SweepError> 
     if !out.status.success() {
         let tail = stderr_tail(&out.stderr);
         let reason = match out.status.code() {
-            Some(c) => format!("`torqueloop run` exited with code {c}: {}", last_line(&tail)),
+            Some(c) => format!(
+                "`torqueloop run` exited with code {c}: {}",
+                last_line(&tail)
+            ),
             None => "`torqueloop run` was killed by a signal".to_string(),
         };
         let summary = analyse(&log).ok().map(|r| analysis::report::json(&r));
@@ -331,8 +336,15 @@ fn analyse(log: &Path) -> Result<RunAnalysis, analysis::AnalysisError> {
 /// a log without the final state, fewer ticks than planned.
 pub fn judge(run: &RunAnalysis) -> Option<String> {
     if run.safe_mode_events > 0 {
+        let first = run
+            .events
+            .iter()
+            .find(|e| e.kind == "safe_mode_enter")
+            .map_or(String::new(), |e| {
+                format!(", first at {:.3} s: {}", e.t_s, e.detail)
+            });
         return Some(format!(
-            "the plant entered safe mode ({} events)",
+            "the plant entered safe mode ({} events{first})",
             run.safe_mode_events
         ));
     }
@@ -347,7 +359,9 @@ pub fn judge(run: &RunAnalysis) -> Option<String> {
     }
     figures.extend(&run.effort.rms);
     if figures.iter().any(|v| !v.is_finite()) {
-        return Some("a non-finite state or torque (NaN or infinite tracking error or effort)".into());
+        return Some(
+            "a non-finite state or torque (NaN or infinite tracking error or effort)".into(),
+        );
     }
     if !run.complete || !run.finalized {
         return Some("the log has no final state (the run did not end normally)".into());
@@ -369,5 +383,8 @@ fn stderr_tail(bytes: &[u8]) -> String {
 }
 
 fn last_line(s: &str) -> &str {
-    s.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("(no message)")
+    s.lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("(no message)")
 }

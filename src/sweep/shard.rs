@@ -77,9 +77,8 @@ mod tests {
                 let mut seen = vec![0; len];
                 for i in 0..n {
                     let s = Shard { index: i, count: n };
-                    let mine: Vec<usize> = (0..)
-                        .map_while(|k| s.nth(k).filter(|&c| c < len))
-                        .collect();
+                    let mine: Vec<usize> =
+                        (0..).map_while(|k| s.nth(k).filter(|&c| c < len)).collect();
                     assert_eq!(mine.len(), s.len_of(len));
                     for c in mine {
                         assert!(s.contains(c));

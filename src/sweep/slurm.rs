@@ -44,7 +44,10 @@ pub fn script(job: &ArrayJob) -> String {
     let mut s = String::from("#!/bin/sh\n");
     s.push_str(&format!("#SBATCH --job-name=tl-{}\n", job.sweep_name));
     s.push_str(&format!("#SBATCH --array=0-{}\n", job.tasks.max(1) - 1));
-    s.push_str(&format!("#SBATCH --cpus-per-task={}\n", job.cpus_per_task.max(1)));
+    s.push_str(&format!(
+        "#SBATCH --cpus-per-task={}\n",
+        job.cpus_per_task.max(1)
+    ));
     s.push_str("#SBATCH --ntasks=1\n");
     s.push_str(&format!(
         "#SBATCH --output={}\n",
@@ -86,7 +89,10 @@ mod tests {
             cpus_per_task: 2,
             extra: &extra,
         });
-        assert!(s.starts_with("#!/bin/sh\n#SBATCH --job-name=tl-g\n#SBATCH --array=0-3\n"), "{s}");
+        assert!(
+            s.starts_with("#!/bin/sh\n#SBATCH --job-name=tl-g\n#SBATCH --array=0-3\n"),
+            "{s}"
+        );
         assert!(s.contains("#SBATCH --cpus-per-task=2\n"));
         assert!(s.contains("#SBATCH --partition=debug\n"));
         assert!(s.contains("#SBATCH --output=/shared/runs/g/slurm-%A_%a.out\n"));

@@ -145,7 +145,9 @@ pub struct Table {
 /// `key[j]` (`len` entries).
 fn figure_cells(v: Option<&Json>, len: usize) -> Vec<Cell> {
     match v {
-        Some(Json::Array(a)) => (0..len).map(|j| a.get(j).map_or(Cell::Empty, Cell::of)).collect(),
+        Some(Json::Array(a)) => (0..len)
+            .map(|j| a.get(j).map_or(Cell::Empty, Cell::of))
+            .collect(),
         Some(x) if len == 0 => vec![Cell::of(x)],
         _ => vec![Cell::Empty; len.max(1)],
     }
@@ -153,7 +155,11 @@ fn figure_cells(v: Option<&Json>, len: usize) -> Vec<Cell> {
 
 /// Array length of `key` over the records (`0`: a scalar; `None`: no
 /// record has it).
-fn shape(records: &[CaseRecord], key: &str, from: fn(&CaseRecord) -> Option<&Json>) -> Option<usize> {
+fn shape(
+    records: &[CaseRecord],
+    key: &str,
+    from: fn(&CaseRecord) -> Option<&Json>,
+) -> Option<usize> {
     let mut shape = None;
     for r in records {
         match from(r).and_then(|o| o.get(key)) {
@@ -199,7 +205,11 @@ impl Table {
         let mut plan: Vec<(bool, &str, usize)> = Vec::new(); // (from summary, key, len)
         for (from_summary, keys) in [(true, SUMMARY_KEYS), (false, FIGURE_KEYS)] {
             for &k in keys {
-                let s = if from_summary { shape(&records, k, summary) } else { shape(&records, k, figures) };
+                let s = if from_summary {
+                    shape(&records, k, summary)
+                } else {
+                    shape(&records, k, figures)
+                };
                 let Some(len) = s else { continue };
                 if len == 0 {
                     columns.push(k.to_string());
@@ -300,9 +310,15 @@ mod tests {
 
     #[test]
     fn the_table_is_in_case_order_whatever_the_input_order() {
-        let s = |e: f64| json!({"ticks": 10, "joint_rms_error_rad": [e, 2.0 * e], "joint_max_error_rad": [e, e],
-                               "latency_us": {"x": 1}, "cartesian_rms_error_m": null});
-        let recs = vec![rec(2, None, None), rec(0, Some(s(0.1)), None), rec(1, Some(s(0.2)), Some("exit code 3, a, \"b\""))];
+        let s = |e: f64| {
+            json!({"ticks": 10, "joint_rms_error_rad": [e, 2.0 * e], "joint_max_error_rad": [e, e],
+                               "latency_us": {"x": 1}, "cartesian_rms_error_m": null})
+        };
+        let recs = vec![
+            rec(2, None, None),
+            rec(0, Some(s(0.1)), None),
+            rec(1, Some(s(0.2)), Some("exit code 3, a, \"b\"")),
+        ];
         let mut rev = recs.clone();
         rev.reverse();
         let keys = vec!["controller.kp".to_string(), "controller.law".to_string()];
@@ -318,7 +334,10 @@ mod tests {
              joint_rms_error_rad[1],joint_max_error_rad[0],joint_max_error_rad[1],joint_rms_error_max_rad,\
              joint_max_error_max_rad,settling_time_max_s"
         );
-        assert_eq!(lines.next().unwrap(), "0,id0,done,,,0.0,law,10,0.1,0.2,0.1,0.1,0.2,0.1,0.5");
+        assert_eq!(
+            lines.next().unwrap(),
+            "0,id0,done,,,0.0,law,10,0.1,0.2,0.1,0.1,0.2,0.1,0.5"
+        );
         assert_eq!(
             lines.next().unwrap(),
             "1,id1,failed,\"exit code 3, a, \"\"b\"\"\",,10.0,law,10,0.2,0.4,0.2,0.2,0.4,0.2,0.5"
@@ -327,6 +346,9 @@ mod tests {
         let first: Json = serde_json::from_str(a.json_lines().lines().next().unwrap()).unwrap();
         assert_eq!(first["joint_rms_error_max_rad"], json!(0.2));
         assert_eq!(first["status"], json!("done"));
-        assert!(a.column("latency_us").is_none(), "timing is not in the table");
+        assert!(
+            a.column("latency_us").is_none(),
+            "timing is not in the table"
+        );
     }
 }
