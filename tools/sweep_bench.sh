@@ -68,16 +68,22 @@ for keep in log summary; do
     study "$work/mc_$keep.toml" "bench_mc_$keep" "$MC_CASES" "$keep"
     rm -rf "$work/mc_$keep"
     t0=$(now)
-    "$BIN" sweep run "$work/mc_$keep.toml" --out "$work/mc_$keep" --jobs 2 >/dev/null
+    /usr/bin/time -f "%U %S" -o "$work/mc_$keep.cpu" "$BIN" sweep run "$work/mc_$keep.toml" --out "$work/mc_$keep" --jobs 2 >/dev/null
     t1=$(now)
-    echo "throughput: $MC_CASES cases, keep = $keep, --jobs 2: $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b-a}') s, $(rate "$MC_CASES" "$t0" "$t1") cases/s, $(awk -v n="$MC_CASES" -v a="$t0" -v b="$t1" 'BEGIN{printf "%.3f", 2*(b-a)/n}') s of a core per case for 2 s simulated (load: $(cut -d' ' -f1-3 /proc/loadavg))"
+    echo "throughput: $MC_CASES cases, keep = $keep, --jobs 2: $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b-a}') s, $(rate "$MC_CASES" "$t0" "$t1") cases/s (load: $(cut -d' ' -f1-3 /proc/loadavg))"
+    # CPU time of the study and all its children (user + system), per case:
+    # independent of the other load on the machine
+    echo "throughput: CPU per case (sweep + run + plant + controller + recorder + analysis): $(awk -v n="$MC_CASES" '{ printf "%.3f s", ($1 + $2) / n }' "$work/mc_$keep.cpu") for 2 s simulated at 1 kHz"
 done
 
 # 3. report of REPORT_CASES summaries
 study "$work/rep.toml" bench_report "$REPORT_CASES" summary
 rm -rf "$work/rep"
 mkdir -p "$work/rep"
+t0=$(now)
 "$BIN" sweep plan "$work/rep.toml" --json >"$work/rep/manifest.jsonl"
+t1=$(now)
+echo "plan: $REPORT_CASES cases checked with the experiment's loader: $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.2f", b-a}') s (load: $(cut -d' ' -f1-3 /proc/loadavg))"
 one=$(ls -d "$work"/mc_summary/*/ | head -n1)
 tail -n +2 "$work/rep/manifest.jsonl" | sed 's/.*"id":"\([0-9a-f]*\)".*/\1/' | while read -r id; do
     mkdir -p "$work/rep/$id"
@@ -93,7 +99,7 @@ t1=$(now)
 echo "report: $REPORT_CASES summaries: $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.2f", b-a}') s with plots"
 
 # 4. memory
-if [ -x /usr/bin/time ]; then
+if [ -x /usr/bin/time ]; then  # (also used for the CPU times above)
     for n in "$SCALE_CASES" $((SCALE_CASES * 5)); do
         study "$work/mem$n.toml" "bench_mem$n" "$n" summary
         rm -rf "$work/mem$n"
