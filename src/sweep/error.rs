@@ -24,20 +24,10 @@ pub enum SweepError {
         key: String,
         message: String,
     },
-    /// The experiment's own loader refused a case: the sweep file's line
-    /// and axis key, the case, and the loader's error as the source.
-    #[error("{path}{}: {key}: case {case} ({overrides}) is refused by the experiment: {reason}",
-            diag::line_suffix(*line))]
-    CaseRefused {
-        path: String,
-        line: Option<usize>,
-        key: String,
-        case: usize,
-        overrides: String,
-        reason: String,
-        #[source]
-        source: crate::config::ConfigError,
-    },
+    /// The experiment's own loader refused a case (boxed: the loader's
+    /// error is large).
+    #[error(transparent)]
+    CaseRefused(Box<CaseRefused>),
     /// A file of the study's output directory.
     #[error("{path}: {message}")]
     Output {
@@ -46,6 +36,22 @@ pub enum SweepError {
         #[source]
         source: Option<std::io::Error>,
     },
+}
+
+/// The experiment's own loader refused a case: the sweep file's line and
+/// axis key, the case, and the loader's error as the source.
+#[derive(Debug, Error)]
+#[error("{path}{}: {key}: case {case} ({overrides}) is refused by the experiment: {reason}",
+        diag::line_suffix(*line))]
+pub struct CaseRefused {
+    pub path: String,
+    pub line: Option<usize>,
+    pub key: String,
+    pub case: usize,
+    pub overrides: String,
+    pub reason: String,
+    #[source]
+    pub source: crate::config::ConfigError,
 }
 
 impl SweepError {

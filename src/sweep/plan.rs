@@ -243,7 +243,7 @@ impl Plan {
                 "sweep.experiment".into(),
             ),
         };
-        SweepError::CaseRefused {
+        SweepError::CaseRefused(Box::new(super::error::CaseRefused {
             path: self.study.path.display().to_string(),
             line,
             key: at,
@@ -255,7 +255,7 @@ impl Plan {
                 format!("{key}: {message}")
             },
             source: e,
-        }
+        }))
     }
 
     /// Checks every case before any runs, on `threads` threads; the error
