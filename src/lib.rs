@@ -3,7 +3,8 @@
 //! Rooms, each using only the rooms below it (the map, the three processes
 //! and one tick's path through the code: `docs/ARCHITECTURE.md`):
 //! math — [`model`] robot description, [`dynamics`] rigid-body algorithms,
-//! [`sim`] the simulated plant, [`trajectory`] references, [`control`]
+//! [`sim`] the simulated plant, [`reality`] what a real arm adds to it
+//! (link, sensing, actuators, payload changes), [`trajectory`] references, [`control`]
 //! control laws; runtime — [`rt`] clock, waits and scheduling, [`ipc`]
 //! iceoryx2 transport, [`safety`] watchdog and safe mode, [`log`] the MCAP
 //! log, [`config`] experiment files, [`process`] plant, controller, recorder
@@ -20,6 +21,7 @@ pub mod jitter;
 pub mod log;
 pub mod model;
 pub mod process;
+pub mod reality;
 pub mod rt;
 pub mod safety;
 pub mod sim;

@@ -293,6 +293,29 @@ impl Plant {
         &self.model
     }
 
+    /// Swaps the plant's model and its workspace with `other` and
+    /// `other_data` (built for `other` at setup), a model of the same
+    /// structure (joints, frames; only inertias differ, e.g. a payload
+    /// attached or released: `reality::PayloadSchedule`). The joint-stop
+    /// stiffness keeps its `q₀` value. No allocation (the pairs trade
+    /// places); the contact states and the sensor pose are refreshed.
+    pub fn swap_model(&mut self, other: &mut Model, other_data: &mut Data) {
+        assert!(
+            other.dof() == self.model.dof() && other.frames.len() == self.model.frames.len(),
+            "a swapped-in model must have the plant's joints and frames"
+        );
+        debug_assert!(dynamics::check_data(other, other_data).is_ok());
+        std::mem::swap(&mut self.model, other);
+        std::mem::swap(&mut self.data, other_data);
+        self.refresh_contacts();
+    }
+
+    /// The force/torque sensor frame's world pose at the current state
+    /// (identity without a sensor).
+    pub fn sensor_pose(&self) -> &Se3 {
+        &self.sensor_pose
+    }
+
     pub fn options(&self) -> &PlantOptions {
         &self.options
     }
