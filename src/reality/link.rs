@@ -368,13 +368,15 @@ mod tests {
         assert!((rate - 0.01).abs() < 5e-4, "{rate}");
         assert!((burst - 1.0 / 0.99).abs() < 0.01, "{burst}");
         let ge = Loss::GilbertElliott {
-            p: 0.02,
+            p: 0.2,
             mean_burst: 5.0,
         };
         let (rate, burst) = measure(ge, n, 6);
-        // ~4000 bursts of geometric length (σ ≈ 4.5): the mean to ±0.3
-        assert!((rate - 0.02).abs() < 2e-3, "{rate}");
-        assert!((burst - 5.0).abs() < 0.3, "{burst}");
+        // ~40 000 bursts of geometric length (σ ≈ 4.5): the mean burst to
+        // ±0.1 (4 σ), the rate to ±0.006 (~4 σ of the alternating renewal
+        // process)
+        assert!((rate - 0.2).abs() < 6e-3, "{rate}");
+        assert!((burst - 5.0).abs() < 0.1, "{burst}");
         assert_eq!(measure(Loss::None, 1000, 1), (0.0, 0.0));
         assert_eq!(measure(Loss::Bernoulli { p: 1.0 }, 1000, 1).0, 1.0);
     }
