@@ -83,6 +83,7 @@
 //! | `[controller]`, `[trajectory.*]` | their types, and building the controller once |
 //! | `[safety]` | [`crate::safety::settings::validate`] |
 //! | `[[environment.plane]]`, `[sensor]` | `config/environment.rs`, through [`crate::sim::Environment::new`] |
+//! | `[link]`, `[sensor.joints]`, `[sensor]`'s F/T options, `[actuator]`, `[[plant.payload_event]]`, `[controller_model.tool]` | `config/reality.rs`, through [`crate::reality`]'s validators (keys and examples there) |
 //!
 //! Lines and keys come from [`crate::model::diag`], as for robot files.
 
@@ -104,6 +105,7 @@ mod experiment;
 mod models;
 mod output;
 mod raw;
+mod reality;
 mod realtime;
 mod trajectory;
 
@@ -174,6 +176,10 @@ pub struct Experiment {
     pub environment: Environment,
     /// `[sensor] frame`: index in the plant model's frames.
     pub sensor_frame: Option<usize>,
+    /// `[link]`, `[sensor.joints]`, the F/T options of `[sensor]`,
+    /// `[actuator]`, `[[plant.payload_event]]`, `[controller_model.tool]`
+    /// (`config/reality.rs`); all off by default.
+    pub reality: crate::reality::Reality,
 }
 
 impl Experiment {
@@ -211,6 +217,23 @@ impl Experiment {
             &x.q0,
             &src,
         )?;
+        let ticks = (x.duration * x.rate_hz).round().max(1.0) as u64;
+        let (reality, plant_model, controller_model) = reality::validate(
+            reality::RawReality {
+                link: &raw.link,
+                sensor: raw.sensor.as_ref(),
+                actuator: &raw.actuator,
+                payload_events: &raw.plant.payload_event,
+                controller_tool: raw.controller_model.tool.as_ref(),
+            },
+            &x.robot,
+            payload.as_ref(),
+            (plant_model, controller_model),
+            raw.sensor.as_ref().and_then(|s| s.frame.as_deref()),
+            period,
+            ticks,
+            &src,
+        )?;
         let trajectory = TrajectorySection::validate(raw.trajectory)
             .map_err(|m| src.invalid(&["trajectory"], m))?;
         let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
@@ -224,9 +247,10 @@ impl Experiment {
         .map(|o| o.gains(controller_model.dof(), period))
         .transpose()
         .map_err(src.in_section("observer"))?;
+        let ft_sensor = raw.sensor.as_ref().and_then(|s| s.ft_sensor());
         let (environment, sensor_frame) = environment::validate(
             &raw.environment,
-            raw.sensor.as_ref(),
+            ft_sensor.as_ref(),
             &plant_model,
             &x.q0,
             &plant,
@@ -250,7 +274,7 @@ impl Experiment {
             rate_hz: x.rate_hz,
             period_ns: (1e9 / x.rate_hz).round() as u64,
             duration: x.duration,
-            ticks: (x.duration * x.rate_hz).round().max(1.0) as u64,
+            ticks,
             clock: x.clock,
             q0: x.q0,
             realtime,
@@ -264,6 +288,7 @@ impl Experiment {
             observer,
             environment,
             sensor_frame,
+            reality,
         };
         exp.build_controller()
             .map_err(|e| exp.locate_build_error(e, &src))?;

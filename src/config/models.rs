@@ -28,6 +28,10 @@ pub struct ControllerModelSection {
     /// instead of the plant's (needs `knows_payload = false`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub payload_file: Option<PathBuf>,
+    /// `[controller_model.tool]`: the tool beyond the F/T sensor as the
+    /// controller knows it (`config::reality`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tool: Option<crate::reality::Tool>,
 }
 
 impl Default for ControllerModelSection {
@@ -37,6 +41,7 @@ impl Default for ControllerModelSection {
             knows_payload: true,
             friction: true,
             payload_file: None,
+            tool: None,
         }
     }
 }

@@ -43,7 +43,11 @@ pub(super) struct RawFile {
     #[serde(default)]
     pub environment: RawEnvironment,
     #[serde(default)]
-    pub sensor: Option<RawSensor>,
+    pub sensor: Option<super::reality::RawSensorSection>,
+    #[serde(default)]
+    pub link: super::reality::RawLink,
+    #[serde(default)]
+    pub actuator: super::reality::RawActuator,
 }
 
 /// `[environment]`: the contact planes (`[[environment.plane]]`).
@@ -132,6 +136,8 @@ pub(super) struct RawPlant {
     limits: Option<PlantLimits>,
     #[serde(default)]
     pub payload: Option<Payload>,
+    #[serde(default)]
+    pub payload_event: Vec<crate::reality::PayloadEvent>,
 }
 
 impl RawPlant {

@@ -72,10 +72,13 @@ pub struct PayloadSchedule {
 
 impl PayloadSchedule {
     /// Prepares the models of `events` for `robot` (without payload) that
-    /// starts with `initial` (the `[plant.payload]`), at `period` for a run
-    /// of `ticks` ticks. Errors: (event index, key, message).
+    /// carries the `permanent` payloads (frame index, payload: a tool
+    /// beyond the F/T sensor) and starts with `initial` (the
+    /// `[plant.payload]`, which an event may release), at `period` for a
+    /// run of `ticks` ticks. Errors: (event index, key, message).
     pub fn build(
         robot: &Model,
+        permanent: &[(usize, Payload)],
         initial: Option<&Payload>,
         events: &[PayloadEvent],
         period: f64,
@@ -163,7 +166,7 @@ impl PayloadSchedule {
                 }
             };
             let mut model = robot.clone();
-            for (_, p) in &active {
+            for (_, p) in permanent.iter().chain(&active) {
                 model = p.attach_to(model).map_err(|(k, m)| {
                     let key = match k {
                         "mass" => "mass",
@@ -265,7 +268,7 @@ mod tests {
         let q0 = [0.1, -0.6, 0.2, -2.0, 0.1, 1.6, 0.7];
         let com = [0.01, -0.02, 0.08];
         let events = [attach(0.01, 1.5, com), release(0.02)];
-        let mut s = PayloadSchedule::build(&robot, None, &events, 1e-3, 100).unwrap();
+        let mut s = PayloadSchedule::build(&robot, &[], None, &events, 1e-3, 100).unwrap();
         assert_eq!(
             s.changes().iter().map(|c| c.tick).collect::<Vec<_>>(),
             [10, 20]
@@ -307,7 +310,7 @@ mod tests {
     fn bad_events_name_their_key() {
         let robot = load_model(&manifest("configs/robots/planar2r.toml")).unwrap();
         let key = |events: &[PayloadEvent]| {
-            PayloadSchedule::build(&robot, None, events, 1e-3, 1000)
+            PayloadSchedule::build(&robot, &[], None, events, 1e-3, 1000)
                 .err()
                 .map(|(i, k, _)| (i, k))
         };
@@ -337,7 +340,7 @@ mod tests {
             inertia: None,
             frame: None,
         };
-        let s = PayloadSchedule::build(&robot, Some(&p), &[release(0.1)], 1e-3, 1000).unwrap();
+        let s = PayloadSchedule::build(&robot, &[], Some(&p), &[release(0.1)], 1e-3, 1000).unwrap();
         assert_eq!(s.changes()[0].model.fingerprint(), robot.fingerprint());
     }
 }
