@@ -142,6 +142,14 @@ pub struct Summary {
     pub ended_in_safe_mode: bool,
     /// Deaths of the controller's process seen by dead-node detection.
     pub controller_deaths: u64,
+    /// Ticks the plant held the torque or reacted for want of a good
+    /// command: the timing misses above plus what the link injected
+    /// (equal to `missed_commands` without `[link]`).
+    pub commands_not_applied: u64,
+    /// What the reality models injected and the estimation errors
+    /// (`None` without them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reality: Option<super::reality::RealityCounts>,
 }
 
 /// The sections of an experiment a [`PlantCore`] runs:
@@ -165,6 +173,8 @@ pub struct PlantSetup<'a> {
     pub environment: &'a Environment,
     /// The force/torque sensor's frame (index in the model's frames).
     pub sensor_frame: Option<usize>,
+    /// The link, sensing, actuator and payload models.
+    pub reality: &'a crate::reality::Reality,
 }
 
 impl<'a> PlantSetup<'a> {
@@ -181,6 +191,7 @@ impl<'a> PlantSetup<'a> {
             controller: exp.controller.law(),
             environment: &exp.environment,
             sensor_frame: exp.sensor_frame,
+            reality: &exp.reality,
         }
     }
 }
@@ -202,6 +213,12 @@ pub struct PlantCore {
     safety: Supervisor,
     stats: TrackingStats,
     fk: Data,
+    /// The initial model, for the forward kinematics of the tracking
+    /// error (a payload change swaps the plant's model, not its
+    /// kinematics).
+    fk_model: Model,
+    reality: Option<super::reality::PlantReality>,
+    timing_missed: u64,
     saturated: u64,
     guard: u64,
     last_missed: bool,
@@ -217,10 +234,15 @@ impl PlantCore {
         let n = model.dof();
         let fk = Data::new(&model);
         let safety = Supervisor::new(setup.safety, &model);
+        let fk_model = model.clone();
         let plant = Plant::new(model, setup.options, setup.q0)
             .with_environment(setup.environment.clone(), setup.sensor_frame);
+        let reality = super::reality::PlantReality::new(setup.reality, &plant, setup.period);
         let mut core = Self {
             plant,
+            fk_model,
+            reality,
+            timing_missed: 0,
             period: setup.period,
             state: StateMsg::zeroed(),
             tau: DVector::zeros(n),
@@ -282,8 +304,22 @@ impl PlantCore {
     /// The events of the tick are in [`last_events`](Self::last_events).
     pub fn tick(&mut self, cmd: Option<&CommandMsg>) -> &StateMsg {
         let tick = self.state.seq + 1;
-        let verdict = self.safety.classify(cmd, self.state.seq, &self.plant);
+        let mut verdict = self.safety.classify(cmd, self.state.seq, &self.plant);
         self.last_missed = verdict.command == CommandVerdict::Missed;
+        self.timing_missed += u64::from(self.last_missed);
+        let delivered;
+        let cmd = match &mut self.reality {
+            Some(r) => {
+                let (c, expected) = r.command(cmd, self.last_missed, self.state.seq);
+                delivered = c;
+                verdict = self
+                    .safety
+                    .classify(delivered.as_ref(), expected, &self.plant);
+                r.payload_change(self.state.seq, &mut self.plant);
+                delivered.as_ref()
+            }
+            None => cmd,
+        };
         let good = cmd.filter(|_| verdict.command == CommandVerdict::Good);
         if let Some(c) = good {
             self.record_command(c);
@@ -299,6 +335,10 @@ impl PlantCore {
             }
             Action::Hold => self.tau.as_slice(),
         };
+        let tau = match &mut self.reality {
+            Some(r) => r.actuate(tau),
+            None => tau,
+        };
         let report = self.plant.step(tau, self.period);
         self.publish(tick, report)
     }
@@ -312,6 +352,9 @@ impl PlantCore {
         s.qd[..n].copy_from_slice(self.plant.qd.as_slice());
         s.tau_applied[..n].copy_from_slice(self.plant.tau_applied.as_slice());
         s.wrench = self.plant.sensor_wrench().unwrap_or([0.0; 6]);
+        if let Some(r) = &mut self.reality {
+            r.measure(&self.plant, s);
+        }
     }
 
     /// State `tick` after a step: positions, flags, the counts.
@@ -372,7 +415,7 @@ impl PlantCore {
         let n = self.plant.q.len();
         self.stats.joint(t, &c.q_d[..n], self.plant.q.as_slice());
         if let Some((x, quat)) = c.cartesian() {
-            let m = self.plant.model();
+            let m = &self.fk_model;
             dynamics::forward_kinematics(m, &mut self.fk, self.plant.q.as_slice());
             let f = self.fk.o_m_f[m.ee_frame];
             let pos = (Vector3::from(x) - f.trans).norm();
@@ -398,7 +441,9 @@ impl PlantCore {
             controller: self.controller.clone(),
             ticks: self.state.seq,
             duration_s: self.state.t_plant,
-            missed_commands: safety.missed,
+            missed_commands: self.timing_missed,
+            commands_not_applied: safety.missed,
+            reality: self.reality.as_ref().map(|r| r.counts()),
             saturated_ticks: self.saturated,
             non_finite_commands: safety.non_finite,
             controller_guard_ticks: self.guard,
@@ -432,6 +477,10 @@ pub struct ControllerCore {
     observer: Option<control::MomentumObserver>,
     /// `[sensor]`'s frame: the states' wrench is passed to the law.
     sensor_frame: Option<usize>,
+    /// `[controller_model.tool]`: subtracted from the sensed wrench.
+    tool: Option<super::reality::ToolCompensation>,
+    /// The wrench handed to the law at the last answer (compensated).
+    last_wrench: Option<[f64; 6]>,
 }
 
 impl ControllerCore {
@@ -447,6 +496,8 @@ impl ControllerCore {
             },
             observer: None,
             sensor_frame: None,
+            tool: None,
+            last_wrench: None,
         }
     }
 
@@ -456,6 +507,11 @@ impl ControllerCore {
         let mut core = Self::new(exp.build_controller()?);
         core.observer = exp.build_observer();
         core.sensor_frame = exp.sensor_frame;
+        core.tool = exp
+            .reality
+            .controller_tool
+            .zip(exp.sensor_frame)
+            .map(|(t, f)| super::reality::ToolCompensation::new(t, &exp.controller_model, f));
         Ok(core)
     }
 
@@ -491,6 +547,12 @@ impl ControllerCore {
         self.controller.name()
     }
 
+    /// The wrench the law got at the last answer: the sensed one, minus
+    /// the tool of `[controller_model.tool]` if the controller knows one.
+    pub fn last_wrench(&self) -> Option<[f64; 6]> {
+        self.last_wrench
+    }
+
     /// The last control output (for inspection).
     pub fn output(&self) -> &ControlOutput {
         &self.out
@@ -518,8 +580,12 @@ impl ControllerCore {
             o.update(state.t_plant, q, qd, &state.tau_applied[..n])
                 .as_slice()
         });
-        let wrench = state
-            .sensor_wrench()
+        let mut sensed = state.sensor_wrench();
+        if let (Some(w), Some(tool)) = (sensed.as_mut(), self.tool.as_mut()) {
+            tool.compensate(w, q);
+        }
+        self.last_wrench = sensed;
+        let wrench = sensed
             .zip(self.sensor_frame)
             .map(|(wrench, frame)| control::SensorWrench { frame, wrench });
         self.controller.sense(&control::Sensed { tau_ext, wrench });

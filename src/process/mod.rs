@@ -7,6 +7,7 @@ pub mod estimates;
 pub mod launcher;
 pub mod live;
 pub mod loops;
+pub mod reality;
 pub mod recorder;
 
 pub use core::{
