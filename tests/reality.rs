@@ -11,6 +11,12 @@ use torqueloop::config::{Experiment, Overrides};
 use torqueloop::dynamics::{self, Data};
 use torqueloop::process::core::{ControllerCore, PlantCore, PlantSetup, run_lockstep_in_process};
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+
+#[global_allocator]
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
+
 fn manifest(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
@@ -364,4 +370,109 @@ com = [0.1, 0.0, 0.0]
     }
     assert_eq!(plant.summary().reality.unwrap().payload_changes, 1);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_plant_and_controller_ticks_with_every_model_on_do_not_allocate() {
+    let dir = temp_dir("alloc");
+    let text = format!(
+        r#"[experiment]
+name = "reality_alloc"
+robot = {:?}
+rate_hz = 1000.0
+duration = 1.0
+clock = "lockstep"
+q0 = [0.3, 0.8]
+
+[controller]
+law = "pd_gravity"
+kp = 100.0
+
+[trajectory.joint]
+type = "hold"
+
+[link]
+seed = 3
+state = {{ delay_ticks = [0, 2], loss = 0.02 }}
+command = {{ delay_ticks = 1, loss = 0.05, mean_burst = 3.0 }}
+
+[sensor]
+frame = "tip"
+bias = [0.1, 0.2, 0.3, 0.0, 0.0, 0.01]
+force_noise = 0.1
+torque_noise = 0.01
+cutoff_hz = 100.0
+tool = {{ mass = 0.5, com = [0.05, 0.0, 0.0] }}
+
+[sensor.joints]
+counts_per_revolution = 65536
+q_noise = 1e-5
+qd_noise = 1e-3
+q_bias = [0.001, -0.001]
+velocity = "filtered"
+cutoff_hz = 50.0
+
+[actuator]
+bandwidth_hz = 100.0
+torque_resolution = 0.01
+
+[[plant.payload_event]]
+t = 0.5
+action = "attach"
+mass = 1.0
+
+[[plant.payload_event]]
+t = 0.7
+action = "release"
+
+[controller_model.tool]
+mass = 0.5
+com = [0.05, 0.0, 0.0]
+"#,
+        manifest("configs/robots/planar2r.toml").display().to_string()
+    );
+    let exp = load(&dir, &text);
+    assert!(!exp.reality.is_ideal());
+    let mut plant = PlantCore::new(&PlantSetup::of(&exp), 0.0);
+    let mut ctrl = ControllerCore::of(&exp).unwrap();
+    let mut step = || {
+        let state = *plant.state();
+        let cmd = *ctrl.answer(&state, 0);
+        plant.tick(Some(&cmd));
+    };
+    for _ in 0..100 {
+        step();
+    }
+    let n = counting_alloc::allocations_in(|| {
+        for _ in 100..exp.ticks {
+            step();
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in {} ticks", exp.ticks - 100);
+    let r = plant.summary().reality.unwrap();
+    assert_eq!(r.payload_changes, 2);
+    assert!(r.injected_state_losses > 0 && r.injected_command_losses > 0, "{r:?}");
+    assert!(r.q_estimation_rms.iter().all(|e| *e > 0.0));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_shipped_experiment_runs_with_every_model() {
+    let exp = Experiment::load(
+        &manifest("configs/planar2r_between_model_and_robot.toml"),
+        &Overrides::default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let s = run_lockstep_in_process(&exp, 0.5).unwrap();
+    let r = s.reality.clone().unwrap();
+    assert_eq!(r.payload_changes, 2);
+    assert_eq!(s.missed_commands, 0);
+    assert!(s.commands_not_applied > 0 && s.safe_mode_entries == 0, "{s:?}");
+    // the PD holds its goal on the true state despite all of it
+    assert!(s.joint_rms_error_rad.iter().all(|e| *e < 0.05), "{s:?}");
+    // the tool is compensated: the wrench bias seen is the sensor's bias
+    // plus the (uncompensated, plant-side) tool weight
+    let b = r.wrench_bias_seen.unwrap();
+    let f = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+    assert!(f > 0.3 * 9.81 - 0.5 && f < 0.3 * 9.81 + 0.5, "{b:?}");
 }
