@@ -429,7 +429,9 @@ action = "release"
 mass = 0.5
 com = [0.05, 0.0, 0.0]
 "#,
-        manifest("configs/robots/planar2r.toml").display().to_string()
+        manifest("configs/robots/planar2r.toml")
+            .display()
+            .to_string()
     );
     let exp = load(&dir, &text);
     assert!(!exp.reality.is_ideal());
@@ -451,7 +453,10 @@ com = [0.05, 0.0, 0.0]
     assert_eq!(n, 0, "{n} allocations in {} ticks", exp.ticks - 100);
     let r = plant.summary().reality.unwrap();
     assert_eq!(r.payload_changes, 2);
-    assert!(r.injected_state_losses > 0 && r.injected_command_losses > 0, "{r:?}");
+    assert!(
+        r.injected_state_losses > 0 && r.injected_command_losses > 0,
+        "{r:?}"
+    );
     assert!(r.q_estimation_rms.iter().all(|e| *e > 0.0));
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -467,7 +472,10 @@ fn the_shipped_experiment_runs_with_every_model() {
     let r = s.reality.clone().unwrap();
     assert_eq!(r.payload_changes, 2);
     assert_eq!(s.missed_commands, 0);
-    assert!(s.commands_not_applied > 0 && s.safe_mode_entries == 0, "{s:?}");
+    assert!(
+        s.commands_not_applied > 0 && s.safe_mode_entries == 0,
+        "{s:?}"
+    );
     // the PD holds its goal on the true state despite all of it
     assert!(s.joint_rms_error_rad.iter().all(|e| *e < 0.05), "{s:?}");
     // the tool is compensated: the wrench bias seen is the sensor's bias
