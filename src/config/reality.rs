@@ -321,10 +321,13 @@ fn direction(
         Some(DelayTicks::Fixed(d)) => Delay::fixed(d),
         Some(DelayTicks::Range([min, max])) => Delay { min, max },
     };
-    let loss = match (r.loss, r.mean_burst) {
-        (p, _) if p == 0.0 => Loss::None,
-        (p, None) => Loss::Bernoulli { p },
-        (p, Some(mean_burst)) => Loss::GilbertElliott { p, mean_burst },
+    let loss = match r.mean_burst {
+        _ if r.loss == 0.0 => Loss::None,
+        None => Loss::Bernoulli { p: r.loss },
+        Some(mean_burst) => Loss::GilbertElliott {
+            p: r.loss,
+            mean_burst,
+        },
     };
     if r.mean_burst.is_some() && r.loss == 0.0 {
         return Err(src.invalid(

@@ -216,8 +216,8 @@ impl PlantReality {
                 Some(ft) => ft.measure(&contact, &plant.sensor_pose().rot, &self.gravity),
                 None => contact,
             };
-            for i in 0..6 {
-                self.wrench_sum[i] += m.wrench[i] - contact[i];
+            for ((s, w), c) in self.wrench_sum.iter_mut().zip(&m.wrench).zip(&contact) {
+                *s += w - c;
             }
         }
         self.samples += 1;

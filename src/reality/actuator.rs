@@ -81,14 +81,14 @@ impl Actuator {
             self.out.copy_from_slice(u);
             return &self.out;
         }
-        for i in 0..u.len() {
-            self.state[i] = match self.config.bandwidth_hz {
-                Some(_) => self.state[i] + self.alpha * (u[i] - self.state[i]),
-                None => u[i],
+        for ((s, o), &v) in self.state.iter_mut().zip(self.out.iter_mut()).zip(u) {
+            *s = match self.config.bandwidth_hz {
+                Some(_) => *s + self.alpha * (v - *s),
+                None => v,
             };
-            self.out[i] = match self.config.torque_resolution {
-                Some(r) => r * (self.state[i] / r).round(),
-                None => self.state[i],
+            *o = match self.config.torque_resolution {
+                Some(r) => r * (*s / r).round(),
+                None => *s,
             };
         }
         &self.out

@@ -156,9 +156,9 @@ impl FtSensing {
             .as_ref()
             .map_or([0.0; 6], |t| tool_wrench(t, rot, gravity));
         let mut x = [0.0; 6];
-        for i in 0..6 {
+        for (i, xi) in x.iter_mut().enumerate() {
             let sigma = if i < 3 { c.force_noise } else { c.torque_noise };
-            x[i] = contact[i] + tool[i] + c.bias[i] + self.rng.gauss(sigma);
+            *xi = contact[i] + tool[i] + c.bias[i] + self.rng.gauss(sigma);
         }
         match self.alpha {
             Some(a) if self.started => {

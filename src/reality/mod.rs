@@ -76,5 +76,5 @@ impl Reality {
 }
 
 /// The seed streams of the two link directions in [`Rng::new`].
-pub const STATE_LINK_STREAM: u64 = 0x7374_6174_65;
-pub const COMMAND_LINK_STREAM: u64 = 0x636d_64;
+pub const STATE_LINK_STREAM: u64 = 0x0073_7461_7465;
+pub const COMMAND_LINK_STREAM: u64 = 0x0063_6d64;
