@@ -2,7 +2,7 @@
 //! number of the second and later runs followed by its ratio to the first
 //! run's (e.g. computed torque vs PD + gravity, exact vs mismatched model).
 
-use super::report::{Section, num};
+use super::table::{Section, num};
 use super::{LatencyRow, RunAnalysis};
 
 /// Ratio `v / base` for people: "×0.52"; empty when it means nothing.

@@ -39,6 +39,7 @@ pub mod report;
 mod run;
 pub mod series;
 pub mod stats;
+pub mod table;
 pub mod timing;
 
 use std::collections::BTreeMap;
