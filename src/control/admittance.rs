@@ -57,114 +57,52 @@
 use nalgebra::{DVector, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::config::TaskLawConfig;
-use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
 use super::gains::{opt_scalar_or_list, scalar_or_list};
 use super::hybrid::{DEFAULT_CONTACT_THRESHOLD, ForceSource, measured_wrench};
 use super::linalg::{add_jt_mul, variable_damping};
 use super::task::TaskCore;
+use super::task_config::task_law_config;
 use super::{ControlError, ControlOutput, Controller, Reference, SINGULAR, Sensed, SensorWrench};
 use crate::dynamics::{gravity, operational_space_from_jacobian};
 use crate::model::Model;
 
-fn default_damping() -> f64 {
-    DEFAULT_DAMPING
-}
-
-fn default_threshold() -> f64 {
-    DEFAULT_MANIPULABILITY_THRESHOLD
-}
-
-/// Parameters of [`Admittance`] (`law = "admittance"`).
-///
-/// ```toml
-/// [controller]
-/// law = "admittance"
-/// kp = 2500.0                  # inner opspace law, 1/s² (kd default 2√kp)
-/// orientation_kp = 400.0       # (6-D task)
-/// admittance_mass = 2.0        # M_a [kg]: one, or one per world axis (x, y, z)
-/// admittance_damping = 250.0   # D_a [N s/m] > 0
-/// admittance_stiffness = 1000.0  # K_a [N/m] ≥ 0 (default 0: force control)
-/// force = [0.0, 0.0, 0.0]      # f_d [N], world: what the tool exerts (default 0)
-/// force_source = "sensor"      # or "observer"
-/// ```
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AdmittanceLawConfig {
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub kp: Vec<f64>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kp: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kd: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub orientation: Option<bool>,
-    #[serde(default = "default_damping")]
-    pub damping: f64,
-    #[serde(default = "default_threshold")]
-    pub manipulability_threshold: f64,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kp_null: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd_null: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub posture: Option<Vec<f64>>,
-    /// `M_a` per translational axis (or one for all) [kg].
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub admittance_mass: Vec<f64>,
-    /// `D_a` per translational axis (or one for all) [N s/m].
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub admittance_damping: Vec<f64>,
-    /// `K_a` per translational axis (or one for all) [N/m]; default 0.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub admittance_stiffness: Option<Vec<f64>>,
-    /// `f_d`, world axes, one entry per translational axis [N]; default 0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force: Option<Vec<f64>>,
-    #[serde(default)]
-    pub force_source: ForceSource,
-}
-
-impl AdmittanceLawConfig {
-    fn task(&self) -> TaskLawConfig {
-        TaskLawConfig {
-            kp: self.kp.clone(),
-            kd: self.kd.clone(),
-            orientation_kp: self.orientation_kp.clone(),
-            orientation_kd: self.orientation_kd.clone(),
-            orientation: self.orientation,
-            damping: self.damping,
-            manipulability_threshold: self.manipulability_threshold,
-            kp_null: self.kp_null.clone(),
-            kd_null: self.kd_null.clone(),
-            posture: self.posture.clone(),
-        }
+task_law_config! {
+    /// Parameters of [`Admittance`] (`law = "admittance"`).
+    ///
+    /// ```toml
+    /// [controller]
+    /// law = "admittance"
+    /// kp = 2500.0                  # inner opspace law, 1/s² (kd default 2√kp)
+    /// orientation_kp = 400.0       # (6-D task)
+    /// admittance_mass = 2.0        # M_a [kg]: one, or one per world axis (x, y, z)
+    /// admittance_damping = 250.0   # D_a [N s/m] > 0
+    /// admittance_stiffness = 1000.0  # K_a [N/m] ≥ 0 (default 0: force control)
+    /// force = [0.0, 0.0, 0.0]      # f_d [N], world: what the tool exerts (default 0)
+    /// force_source = "sensor"      # or "observer"
+    /// ```
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct AdmittanceLawConfig {
+        ..TaskGains,
+        ..TaskShared,
+        /// `M_a` per translational axis (or one for all) [kg].
+        #[serde(deserialize_with = "scalar_or_list")]
+        pub admittance_mass: Vec<f64>,
+        /// `D_a` per translational axis (or one for all) [N s/m].
+        #[serde(deserialize_with = "scalar_or_list")]
+        pub admittance_damping: Vec<f64>,
+        /// `K_a` per translational axis (or one for all) [N/m]; default 0.
+        #[serde(
+            default,
+            deserialize_with = "opt_scalar_or_list",
+            skip_serializing_if = "Option::is_none"
+        )]
+        pub admittance_stiffness: Option<Vec<f64>>,
+        /// `f_d`, world axes, one entry per translational axis [N]; default 0.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force: Option<Vec<f64>>,
+        #[serde(default)]
+        pub force_source: ForceSource,
     }
 }
 
@@ -230,7 +168,7 @@ impl Admittance {
         cfg: &AdmittanceLawConfig,
     ) -> Result<Self, ControlError> {
         let n = model.dof();
-        let s = TaskCore::new("admittance", model, reference, &cfg.task())?;
+        let s = TaskCore::new("admittance", model, reference, &cfg.to_task_law())?;
         let m = s.k().min(3);
         let mass = per_axis(
             "admittance_mass",

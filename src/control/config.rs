@@ -62,20 +62,13 @@ use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
 use super::gains::{Gains, opt_scalar_or_list, scalar_or_list};
 use super::hybrid::{ForceSource, HybridForce, HybridLawConfig};
 use super::impedance::{CartesianImpedance, ImpedanceLawConfig};
+use super::task_config::{TaskLawConfig, default_damping, default_threshold};
 use super::{
     AdaptSet, Adaptive, CartesianPd, ComputedTorque, ControlError, Controller, JointPd, OpSpace,
     PdGravity, Reference,
 };
 use crate::model::Model;
 use crate::model::diag::TableFields;
-
-fn default_damping() -> f64 {
-    DEFAULT_DAMPING
-}
-
-fn default_threshold() -> f64 {
-    DEFAULT_MANIPULABILITY_THRESHOLD
-}
 
 /// `[controller]` of an experiment file (module docs), tagged by `law`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -226,86 +219,6 @@ impl JointLawConfig {
         Gains {
             kp: self.kp.clone(),
             kd: self.kd.clone(),
-        }
-    }
-}
-
-/// Parameters of the Cartesian laws.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TaskLawConfig {
-    /// Per task axis (or one for all): linear first, then angular;
-    /// 1 or 3 entries (linear only) when `orientation_kp` is given.
-    /// `cartesian_pd`: stiffness [N/m, N·m/rad]; `opspace`: [1/s²].
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub kp: Vec<f64>,
-    /// Default `2√kp`.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd: Option<Vec<f64>>,
-    /// Gains of the rotation axes (6-D task only), 1 or 3 entries.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kp: Option<Vec<f64>>,
-    /// Default `2√orientation_kp`.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kd: Option<Vec<f64>>,
-    /// 6-D task (position and orientation); default true for spatial arms
-    /// with ≥ 6 joints, else the 3-D (2-D for planar arms) position task.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub orientation: Option<bool>,
-    /// DLS damping `λ₀` near singularities.
-    #[serde(default = "default_damping")]
-    pub damping: f64,
-    /// Manipulability `w₀` below which damping starts (and the law leaves
-    /// the `J⁻ᵀ` path of square Jacobians).
-    #[serde(default = "default_threshold")]
-    pub manipulability_threshold: f64,
-    /// Null-space posture stiffness per joint [N·m/rad]; default 10.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kp_null: Option<Vec<f64>>,
-    /// Null-space damping per joint; default `2√kp_null`.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd_null: Option<Vec<f64>>,
-    /// Null-space posture (one entry per joint); default: `q` at the first
-    /// tick with a finite measurement.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub posture: Option<Vec<f64>>,
-}
-
-impl TaskLawConfig {
-    /// `kp` (one entry for all task axes or one per axis), all else
-    /// default.
-    pub fn new(kp: Vec<f64>) -> Self {
-        Self {
-            kp,
-            kd: None,
-            orientation_kp: None,
-            orientation_kd: None,
-            orientation: None,
-            damping: DEFAULT_DAMPING,
-            manipulability_threshold: DEFAULT_MANIPULABILITY_THRESHOLD,
-            kp_null: None,
-            kd_null: None,
-            posture: None,
         }
     }
 }

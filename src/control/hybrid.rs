@@ -65,24 +65,15 @@
 use nalgebra::{DVector, Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::config::TaskLawConfig;
-use super::core::{DEFAULT_DAMPING, DEFAULT_MANIPULABILITY_THRESHOLD};
-use super::gains::{opt_scalar_or_list, scalar_or_list};
+use super::gains::opt_scalar_or_list;
 use super::linalg::{add_jt_mul, jac_mul, variable_damping};
 use super::task::TaskCore;
+use super::task_config::task_law_config;
 use super::{
     ControlError, ControlOutput, Controller, Reference, SATURATED, SINGULAR, Sensed, SensorWrench,
 };
 use crate::dynamics::{OpSpaceBlock, gravity, operational_space_from_jacobian};
 use crate::model::Model;
-
-fn default_damping() -> f64 {
-    DEFAULT_DAMPING
-}
-
-fn default_threshold() -> f64 {
-    DEFAULT_MANIPULABILITY_THRESHOLD
-}
 
 /// Default `K_P,f` (dimensionless).
 pub const DEFAULT_FORCE_KP: f64 = 0.2;
@@ -106,98 +97,62 @@ pub enum ForceSource {
     Observer,
 }
 
-/// Parameters of [`HybridForce`] (`law = "hybrid_force"`).
-///
-/// ```toml
-/// [controller]
-/// law = "hybrid_force"
-/// kp = 400.0                  # motion axes, 1/s² (Λ-weighted, as opspace); kd default 2√kp
-/// orientation_kp = 400.0      # (6-D task)
-/// task_frame = [3.14159, 0.0, 0.0]  # roll, pitch, yaw of the task frame in world (default 0)
-/// selection = [0, 0, 1, 0, 0, 0]    # per task axis: 1 = force-controlled
-/// force = 10.0                # N (N·m) along the force axes: what the tool exerts
-/// force_ramp = 0.2            # optional: s from first contact to the full force
-/// # force_profile = [[0.0, 5.0], [1.0, 10.0]]   # instead of force: [t, f_1, ...]
-/// force_kp = 0.2              # K_P,f
-/// force_ki = 20.0             # K_I,f [1/s]
-/// force_damping = 100.0       # K_v [1/s] along the force axes
-/// force_integral_limit = 10.0 # N, default max |F_d|
-/// force_source = "sensor"     # or "observer"
-/// contact_threshold = 1.0     # N
-/// approach_velocity = 0.05    # m/s, out of contact
-/// ```
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct HybridLawConfig {
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub kp: Vec<f64>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kp: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_kd: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub orientation: Option<bool>,
-    #[serde(default = "default_damping")]
-    pub damping: f64,
-    #[serde(default = "default_threshold")]
-    pub manipulability_threshold: f64,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kp_null: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd_null: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub posture: Option<Vec<f64>>,
-    /// Roll, pitch, yaw [rad] of the task frame in world axes.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub task_frame: Option<[f64; 3]>,
-    /// Per task axis: 1 = force-controlled, 0 = motion-controlled.
-    pub selection: Vec<f64>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub force: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_ramp: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_profile: Option<Vec<Vec<f64>>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_kp: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_ki: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_damping: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub force_integral_limit: Option<f64>,
-    #[serde(default)]
-    pub force_source: ForceSource,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub contact_threshold: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub approach_velocity: Option<f64>,
+task_law_config! {
+    /// Parameters of [`HybridForce`] (`law = "hybrid_force"`).
+    ///
+    /// ```toml
+    /// [controller]
+    /// law = "hybrid_force"
+    /// kp = 400.0                  # motion axes, 1/s² (Λ-weighted, as opspace); kd default 2√kp
+    /// orientation_kp = 400.0      # (6-D task)
+    /// task_frame = [3.14159, 0.0, 0.0]  # roll, pitch, yaw of the task frame in world (default 0)
+    /// selection = [0, 0, 1, 0, 0, 0]    # per task axis: 1 = force-controlled
+    /// force = 10.0                # N (N·m) along the force axes: what the tool exerts
+    /// force_ramp = 0.2            # optional: s from first contact to the full force
+    /// # force_profile = [[0.0, 5.0], [1.0, 10.0]]   # instead of force: [t, f_1, ...]
+    /// force_kp = 0.2              # K_P,f
+    /// force_ki = 20.0             # K_I,f [1/s]
+    /// force_damping = 100.0       # K_v [1/s] along the force axes
+    /// force_integral_limit = 10.0 # N, default max |F_d|
+    /// force_source = "sensor"     # or "observer"
+    /// contact_threshold = 1.0     # N
+    /// approach_velocity = 0.05    # m/s, out of contact
+    /// ```
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct HybridLawConfig {
+        ..TaskGains,
+        ..TaskShared,
+        /// Roll, pitch, yaw [rad] of the task frame in world axes.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub task_frame: Option<[f64; 3]>,
+        /// Per task axis: 1 = force-controlled, 0 = motion-controlled.
+        pub selection: Vec<f64>,
+        #[serde(
+            default,
+            deserialize_with = "opt_scalar_or_list",
+            skip_serializing_if = "Option::is_none"
+        )]
+        pub force: Option<Vec<f64>>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_ramp: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_profile: Option<Vec<Vec<f64>>>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_kp: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_ki: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_damping: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub force_integral_limit: Option<f64>,
+        #[serde(default)]
+        pub force_source: ForceSource,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub contact_threshold: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub approach_velocity: Option<f64>,
+    }
 }
 
 impl HybridLawConfig {
@@ -217,21 +172,6 @@ impl HybridLawConfig {
             sel[(i, i)] = v;
         }
         Some(rt * sel * rt.transpose())
-    }
-
-    fn task(&self) -> TaskLawConfig {
-        TaskLawConfig {
-            kp: self.kp.clone(),
-            kd: self.kd.clone(),
-            orientation_kp: self.orientation_kp.clone(),
-            orientation_kd: self.orientation_kd.clone(),
-            orientation: self.orientation,
-            damping: self.damping,
-            manipulability_threshold: self.manipulability_threshold,
-            kp_null: self.kp_null.clone(),
-            kd_null: self.kd_null.clone(),
-            posture: self.posture.clone(),
-        }
     }
 }
 
@@ -340,7 +280,7 @@ impl HybridForce {
         cfg: &HybridLawConfig,
     ) -> Result<Self, ControlError> {
         let n = model.dof();
-        let s = TaskCore::new("hybrid_force", model, reference, &cfg.task())?;
+        let s = TaskCore::new("hybrid_force", model, reference, &cfg.to_task_law())?;
         let k = s.k();
         if cfg.selection.len() != k {
             return Err(ControlError::Count {

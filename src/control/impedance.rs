@@ -50,25 +50,17 @@
 use nalgebra::{DVector, Matrix6, SMatrix, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::config::TaskLawConfig;
 use super::core::DEFAULT_DAMPING;
 use super::core::DEFAULT_MANIPULABILITY_THRESHOLD;
 use super::gains::{Space, expand, opt_scalar_or_list, scalar_or_list};
 use super::linalg::{add_jt_mul, jac_mul, variable_damping};
 use super::task::{TargetFilter, TaskCore};
+use super::task_config::{TaskLawConfig, task_law_config};
 use super::{ControlError, ControlOutput, Controller, Reference, SINGULAR};
 use crate::dynamics::{
     ReferenceFrame, frame_jacobian, joint_space_dynamics, operational_space_from_jacobian,
 };
 use crate::model::Model;
-
-fn default_damping() -> f64 {
-    DEFAULT_DAMPING
-}
-
-fn default_threshold() -> f64 {
-    DEFAULT_MANIPULABILITY_THRESHOLD
-}
 
 /// How `D` follows from the damping ratios (module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,72 +73,55 @@ pub enum DampingDesign {
     UnitMass,
 }
 
-/// Parameters of [`CartesianImpedance`] (`law = "cartesian_impedance"`).
-///
-/// ```toml
-/// [controller]
-/// law = "cartesian_impedance"
-/// stiffness = [800.0, 800.0, 400.0]   # N/m: 1 or 3 entries with orientation_stiffness, else 1 or k
-/// orientation_stiffness = 40.0        # N·m/rad, 1 or 3 entries (6-D task only)
-/// damping_ratio = 1.0                 # ζ, 1 or k entries (default 1)
-/// damping_design = "lambda"           # or "unit_mass"
-/// torque_rate_limit = 1000.0          # optional, N·m/s (Franka: 1 N·m per 1 kHz tick)
-/// target_time_constant = 0.05         # optional, s: first-order filter of the target
-/// kp_null = 10.0                      # null-space posture (redundant arms), as for opspace
-/// posture = [...]                     # optional, default q at the first tick
-/// ```
-///
-/// (`orientation`, `damping`, `manipulability_threshold`, `kd_null` as for
-/// the other Cartesian laws.)
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ImpedanceLawConfig {
-    /// Translational stiffness [N/m] (all `k` task axes [N/m, N·m/rad]
-    /// without `orientation_stiffness`).
-    #[serde(deserialize_with = "scalar_or_list")]
-    pub stiffness: Vec<f64>,
-    /// Rotational stiffness [N·m/rad] (6-D task), 1 or 3 entries.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub orientation_stiffness: Option<Vec<f64>>,
-    /// `ζ` per task axis (or one for all); default 1.
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub damping_ratio: Option<Vec<f64>>,
-    #[serde(default)]
-    pub damping_design: DampingDesign,
-    /// `|τ_k − τ_{k−1}| ≤ rate · Δt` [N·m/s].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub torque_rate_limit: Option<f64>,
-    /// Time constant of the target filter [s].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub target_time_constant: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub orientation: Option<bool>,
-    #[serde(default = "default_damping")]
-    pub damping: f64,
-    #[serde(default = "default_threshold")]
-    pub manipulability_threshold: f64,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kp_null: Option<Vec<f64>>,
-    #[serde(
-        default,
-        deserialize_with = "opt_scalar_or_list",
-        skip_serializing_if = "Option::is_none"
-    )]
-    pub kd_null: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub posture: Option<Vec<f64>>,
+task_law_config! {
+    /// Parameters of [`CartesianImpedance`] (`law = "cartesian_impedance"`).
+    ///
+    /// ```toml
+    /// [controller]
+    /// law = "cartesian_impedance"
+    /// stiffness = [800.0, 800.0, 400.0]   # N/m: 1 or 3 entries with orientation_stiffness, else 1 or k
+    /// orientation_stiffness = 40.0        # N·m/rad, 1 or 3 entries (6-D task only)
+    /// damping_ratio = 1.0                 # ζ, 1 or k entries (default 1)
+    /// damping_design = "lambda"           # or "unit_mass"
+    /// torque_rate_limit = 1000.0          # optional, N·m/s (Franka: 1 N·m per 1 kHz tick)
+    /// target_time_constant = 0.05         # optional, s: first-order filter of the target
+    /// kp_null = 10.0                      # null-space posture (redundant arms), as for opspace
+    /// posture = [...]                     # optional, default q at the first tick
+    /// ```
+    ///
+    /// (`orientation`, `damping`, `manipulability_threshold`, `kd_null` as for
+    /// the other Cartesian laws.)
+    #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct ImpedanceLawConfig {
+        /// Translational stiffness [N/m] (all `k` task axes [N/m, N·m/rad]
+        /// without `orientation_stiffness`).
+        #[serde(deserialize_with = "scalar_or_list")]
+        pub stiffness: Vec<f64>,
+        /// Rotational stiffness [N·m/rad] (6-D task), 1 or 3 entries.
+        #[serde(
+            default,
+            deserialize_with = "opt_scalar_or_list",
+            skip_serializing_if = "Option::is_none"
+        )]
+        pub orientation_stiffness: Option<Vec<f64>>,
+        /// `ζ` per task axis (or one for all); default 1.
+        #[serde(
+            default,
+            deserialize_with = "opt_scalar_or_list",
+            skip_serializing_if = "Option::is_none"
+        )]
+        pub damping_ratio: Option<Vec<f64>>,
+        #[serde(default)]
+        pub damping_design: DampingDesign,
+        /// `|τ_k − τ_{k−1}| ≤ rate · Δt` [N·m/s].
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub torque_rate_limit: Option<f64>,
+        /// Time constant of the target filter [s].
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub target_time_constant: Option<f64>,
+        ..TaskShared,
+    }
 }
 
 impl ImpedanceLawConfig {
@@ -172,18 +147,8 @@ impl ImpedanceLawConfig {
     /// The task-law keys shared with `cartesian_pd`/`opspace` (the
     /// stiffness as `kp`).
     fn task(&self) -> TaskLawConfig {
-        TaskLawConfig {
-            kp: self.stiffness.clone(),
-            kd: None,
-            orientation_kp: self.orientation_stiffness.clone(),
-            orientation_kd: None,
-            orientation: self.orientation,
-            damping: self.damping,
-            manipulability_threshold: self.manipulability_threshold,
-            kp_null: self.kp_null.clone(),
-            kd_null: self.kd_null.clone(),
-            posture: self.posture.clone(),
-        }
+        let (kp, okp) = (self.stiffness.clone(), self.orientation_stiffness.clone());
+        self.task_law_with(kp, None, okp, None)
     }
 }
 

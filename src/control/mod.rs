@@ -87,6 +87,7 @@ pub mod joint;
 mod linalg;
 pub mod observer;
 pub mod task;
+mod task_config;
 
 #[cfg(test)]
 mod contact_tests;
@@ -100,15 +101,14 @@ use crate::trajectory::{CartesianTrajectory, JointTrajectory};
 
 pub use adaptive::{AdaptSet, Adaptive};
 pub use admittance::{Admittance, AdmittanceLawConfig};
-pub use config::{
-    AdaptiveLawConfig, ControllerConfig, JointLawConfig, TaskLawConfig, build_controller,
-};
+pub use config::{AdaptiveLawConfig, ControllerConfig, JointLawConfig, build_controller};
 pub use gains::Gains;
 pub use hybrid::{ForceSource, HybridForce, HybridLawConfig};
 pub use impedance::{CartesianImpedance, DampingDesign, ImpedanceLawConfig};
 pub use joint::{ComputedTorque, JointPd, PdGravity};
 pub use observer::{MomentumObserver, ObserverConfig};
 pub use task::{CartesianPd, OpSpace};
+pub use task_config::TaskLawConfig;
 
 /// [`ControlOutput::flags`] bit: at least one torque was clipped to the
 /// model's effort limit.

@@ -56,10 +56,10 @@ use crate::dynamics::{
 use crate::model::Model;
 use crate::trajectory::{CartesianReference, CartesianTrajectory, JointReference, JointTrajectory};
 
-use super::config::TaskLawConfig;
 use super::core::Common;
 use super::gains::{Gains, Space, task_gains};
 use super::linalg::{add_jt_mul, jac_mul, square_solve, variable_damping};
+use super::task_config::TaskLawConfig;
 use super::{ControlError, ControlOutput, Controller, NONFINITE_GUARD, Reference, SINGULAR};
 use super::{all_finite, sanitize_torque};
 

@@ -25,5 +25,6 @@ pub mod markers;
 pub mod reader;
 pub mod ros;
 pub mod scene;
+pub mod scene_msgs;
 pub mod tracking;
 pub mod writer;

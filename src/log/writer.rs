@@ -143,7 +143,7 @@ impl<W: Write + Seek> McapLog<W> {
         let mut w = options().create(w)?;
         let mut schema_ids = BTreeMap::new();
         let mut schema_defs = BTreeMap::new();
-        for (name, def) in schemas().into_iter().chain(super::scene::schemas()) {
+        for (name, def) in schemas().into_iter().chain(super::scene_msgs::schemas()) {
             let id = w.add_schema(name, SCHEMA_ENCODING, def.as_bytes())?;
             schema_ids.insert(name, id);
             schema_defs.insert(name, def);
@@ -176,10 +176,13 @@ impl<W: Write + Seek> McapLog<W> {
             reference_wrench: channel(TOPIC_REFERENCE_WRENCH, WrenchStamped::NAME)?,
             plant_tau_ext: 0,
         };
-        let tf = channel(super::scene::TOPIC_TF, super::scene::TfMessage::NAME)?;
+        let tf = channel(
+            super::scene_msgs::TOPIC_TF,
+            super::scene_msgs::TfMessage::NAME,
+        )?;
         let robot_description = channel(
-            super::scene::TOPIC_ROBOT_DESCRIPTION,
-            super::scene::RosString::NAME,
+            super::scene_msgs::TOPIC_ROBOT_DESCRIPTION,
+            super::scene_msgs::RosString::NAME,
         )?;
         let ch = Channels {
             plant_tau_ext: channel(TOPIC_PLANT_TAU_EXT, JointState::NAME)?,
@@ -328,7 +331,7 @@ impl<W: Write + Seek> McapLog<W> {
     /// A `/tf` message at plant tick `seq` (its log time).
     pub fn write_tf(
         &mut self,
-        msg: &super::scene::TfMessage,
+        msg: &super::scene_msgs::TfMessage,
         seq: u64,
         publish_time: u64,
     ) -> Result<(), LogError> {
@@ -337,7 +340,7 @@ impl<W: Write + Seek> McapLog<W> {
         let t = self.log_time(seq);
         self.put(
             self.tf,
-            super::scene::TOPIC_TF,
+            super::scene_msgs::TOPIC_TF,
             n as u64,
             t,
             publish_time,
@@ -351,12 +354,12 @@ impl<W: Write + Seek> McapLog<W> {
         urdf: &str,
         publish_time: u64,
     ) -> Result<(), LogError> {
-        let msg = super::scene::RosString {
+        let msg = super::scene_msgs::RosString {
             data: urdf.to_string(),
         };
         self.put(
             self.robot_description,
-            super::scene::TOPIC_ROBOT_DESCRIPTION,
+            super::scene_msgs::TOPIC_ROBOT_DESCRIPTION,
             0,
             0,
             publish_time,
