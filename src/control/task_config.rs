@@ -211,4 +211,54 @@ mod tests {
             (vec![1.0, 2.0], Some(vec![3.0]), Some(vec![4.0]), 0.5)
         );
     }
+
+    /// The message of an unknown key of every law whose table the macro
+    /// writes, byte for byte: the known keys in the order the hand-written
+    /// structs had (what a user saw before the macro).
+    #[test]
+    fn unknown_key_messages_name_the_keys_in_their_old_order() {
+        use crate::control::ControllerConfig;
+        const SHARED: &str = "`orientation`, `damping`, `manipulability_threshold`, \
+                              `kp_null`, `kd_null`, `posture`";
+        const GAINS: &str = "`kp`, `kd`, `orientation_kp`, `orientation_kd`";
+        let cases = [
+            ("cartesian_pd", "kp = 1.0", format!("{GAINS}, {SHARED}")),
+            ("opspace", "kp = 1.0", format!("{GAINS}, {SHARED}")),
+            (
+                "hybrid_force",
+                "kp = 1.0\nselection = [1.0, 1.0, 0.0]",
+                format!(
+                    "{GAINS}, {SHARED}, `task_frame`, `selection`, `force`, `force_ramp`, \
+                     `force_profile`, `force_kp`, `force_ki`, `force_damping`, \
+                     `force_integral_limit`, `force_source`, `contact_threshold`, \
+                     `approach_velocity`"
+                ),
+            ),
+            (
+                "admittance",
+                "kp = 1.0\nadmittance_mass = 1.0\nadmittance_damping = 1.0",
+                format!(
+                    "{GAINS}, {SHARED}, `admittance_mass`, `admittance_damping`, \
+                     `admittance_stiffness`, `force`, `force_source`"
+                ),
+            ),
+            (
+                "cartesian_impedance",
+                "stiffness = 1.0",
+                format!(
+                    "`stiffness`, `orientation_stiffness`, `damping_ratio`, `damping_design`, \
+                     `torque_rate_limit`, `target_time_constant`, {SHARED}"
+                ),
+            ),
+        ];
+        for (law, keys, known) in cases {
+            let text = format!("law = \"{law}\"\n{keys}\nbogus = 2\n");
+            let e = toml::from_str::<ControllerConfig>(&text).unwrap_err();
+            assert_eq!(
+                e.message(),
+                format!("unknown field `bogus`, expected one of {known}"),
+                "{law}"
+            );
+        }
+    }
 }

@@ -56,7 +56,7 @@ pub const TOPIC_PLANT_TAU_EXT: &str = "/plant/tau_ext";
 /// Frame id of poses (the model's world frame).
 pub const WORLD_FRAME: &str = "world";
 
-const SEP: &str =
+pub(crate) const SEP: &str =
     "================================================================================\n";
 
 pub(crate) const TIME_DEF: &str = "int32 sec\nuint32 nanosec\n";

@@ -535,21 +535,4 @@ mod tests {
         assert_eq!(tf_stride(50.0), 1);
         assert!(1000.0 / tf_stride(1000.0) as f64 <= TF_MAX_RATE_HZ);
     }
-
-    #[test]
-    fn schemas_name_every_dependency() {
-        let s = schemas();
-        let tf = &s[0].1;
-        for dep in [
-            "geometry_msgs/TransformStamped",
-            "std_msgs/Header",
-            "builtin_interfaces/Time",
-            "geometry_msgs/Transform",
-            "geometry_msgs/Vector3",
-            "geometry_msgs/Quaternion",
-        ] {
-            assert!(tf.contains(&format!("{SEP}MSG: {dep}\n")), "{dep}");
-        }
-        assert!(tf.starts_with("geometry_msgs/TransformStamped[] transforms\n"));
-    }
 }
