@@ -77,7 +77,9 @@ impl Figure for Errors<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Res {
         let root = framed(root, &self.title(), self.caption)?;
         let p = &self.run.plot;
-        let mut rows: Vec<(String, String, Vec<(String, &Series, RGBColor, Style)>)> = Vec::new();
+        // (panel title, unit, the panel's lines: label, series, colour, style)
+        type Line<'a> = (String, &'a Series, RGBColor, Style);
+        let mut rows: Vec<(String, String, Vec<Line>)> = Vec::new();
         let joint_lines: Vec<_> = p
             .joint_error
             .iter()

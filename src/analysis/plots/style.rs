@@ -45,10 +45,12 @@ pub(super) fn padded(lo: f64, hi: f64) -> (f64, f64) {
     (lo - 0.05 * span, hi + 0.05 * span)
 }
 
-pub(super) fn union<'s>(
-    series: impl IntoIterator<Item = &'s Series>,
-) -> (Option<(f64, f64)>, Option<(f64, f64)>) {
-    let (mut t, mut v): (Option<(f64, f64)>, Option<(f64, f64)>) = (None, None);
+/// A closed range `(lo, hi)`, none for no finite data.
+pub(super) type Span = Option<(f64, f64)>;
+
+/// (time span, value span) of every sample of `series`.
+pub(super) fn union<'s>(series: impl IntoIterator<Item = &'s Series>) -> (Span, Span) {
+    let (mut t, mut v): (Span, Span) = (None, None);
     for s in series {
         if let Some((a, b)) = s.time_range() {
             t = Some(t.map_or((a, b), |(x, y)| (x.min(a), y.max(b))));
