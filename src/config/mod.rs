@@ -110,11 +110,16 @@ mod trajectory;
 pub use error::ConfigError;
 use error::Source;
 pub use models::{ControllerModelSection, load_payload_file};
+pub use output::check_new_log;
 pub use realtime::RealtimeSection;
 pub use trajectory::TrajectorySection;
 
 /// Highest plant rate the loop supports [Hz].
 pub const MAX_LOOP_RATE_HZ: f64 = 20_000.0;
+
+/// Longest run [s] (about 11.6 days): `duration · rate` ticks and the
+/// plant time in nanoseconds stay far inside `u64`.
+pub const MAX_DURATION_S: f64 = 1e6;
 
 /// How the plant advances time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -164,6 +169,9 @@ pub struct Experiment {
     pub controller_model_section: ControllerModelSection,
     pub trajectory: TrajectorySection,
     pub out: Option<PathBuf>,
+    /// The recorder replaces an existing log (`--force`; set by the command
+    /// line, never by the file): see [`check_new_log`].
+    pub replace_log: bool,
     /// `[safety]`: the plant's watchdog and safe mode.
     pub safety: Safety,
     /// `[observer]`: the momentum observer's per-joint gains `K_O` [1/s],
@@ -178,10 +186,28 @@ pub struct Experiment {
 
 impl Experiment {
     /// Reads, parses and validates an experiment file.
+    ///
+    /// The file must be a regular file of at most
+    /// [`crate::model::MAX_FILE_BYTES`] (refused before it is parsed) and
+    /// UTF-8: the error names the line, the key (when the invalid byte is
+    /// inside one) and the byte offset of the first invalid byte.
     pub fn load(path: &Path, overrides: &Overrides) -> Result<Self, ConfigError> {
-        let text = crate::model::read_text(path).map_err(|source| ConfigError::Io {
+        use crate::model::{MAX_FILE_BYTES, read_capped, text_of};
+        let io = |source| ConfigError::Io {
             path: path.display().to_string(),
             source,
+        };
+        let bytes = read_capped(path, MAX_FILE_BYTES, "experiment files").map_err(io)?;
+        let text = text_of(bytes.clone()).map_err(|e| {
+            // up to the invalid byte the lossy text has the same offsets
+            let lossy = String::from_utf8_lossy(&bytes);
+            ConfigError::Invalid {
+                path: path.display().to_string(),
+                line: Some(e.line),
+                key: crate::model::diag::key_at(&lossy, e.offset)
+                    .unwrap_or_else(|| "(encoding)".into()),
+                message: e.to_string(),
+            }
         })?;
         Self::from_str(&text, path, overrides)
     }
@@ -203,7 +229,7 @@ impl Experiment {
         let plant = raw.plant.options();
         plant.validate(period).map_err(src.in_section("plant"))?;
         let payload = raw.plant.payload;
-        let (plant_model, controller_model) = models::build(
+        let (mut plant_model, mut controller_model) = models::build(
             &x.robot,
             payload.as_ref(),
             &raw.controller_model,
@@ -211,9 +237,17 @@ impl Experiment {
             &x.q0,
             &src,
         )?;
+        // Both models carry the plant's friction law: compensation and the
+        // observer then cancel exactly the friction the plant applies.
+        let shape = crate::model::FrictionShape {
+            smoothing: plant.friction.smoothing,
+            stribeck_velocity: plant.friction.stribeck_velocity,
+        };
+        plant_model.friction_shape = shape;
+        controller_model.friction_shape = shape;
         let trajectory = TrajectorySection::validate(raw.trajectory)
             .map_err(|m| src.invalid(&["trajectory"], m))?;
-        let out = output::resolve(overrides.out.as_ref(), x.out, base, &src)?;
+        let out = output::resolve(overrides.out.as_ref(), x.out, &x.name, base, &src)?;
         let safety = safety::settings::validate(raw.safety, &plant_model, &x.q0, period)
             .map_err(src.in_section("safety"))?;
         let observer = match (raw.observer, raw.controller.needs_observer()) {
@@ -260,6 +294,7 @@ impl Experiment {
             controller_model_section: raw.controller_model,
             trajectory,
             out,
+            replace_log: false,
             safety,
             observer,
             environment,
@@ -382,6 +417,72 @@ type = "hold"
     fn load(text: &str) -> Result<Experiment, ConfigError> {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/test_experiment.toml");
         Experiment::from_str(text, &path, &Overrides::default())
+    }
+
+    /// `[plant.friction]` with a non-default shape: the plant applies it,
+    /// and an exact controller model compensates exactly that friction
+    /// (to 1e-12), not the default plant's.
+    #[test]
+    fn friction_compensation_has_the_plant_friction_shape() {
+        use crate::control::ControlOutput;
+        use crate::dynamics::friction::joint_friction;
+        let text = r#"[experiment]
+name = "t"
+robot = "robots/ur5.toml"
+rate_hz = 1000.0
+duration = 1.0
+clock = "lockstep"
+
+[plant.friction]
+smoothing = 0.05
+stribeck_velocity = 0.37
+
+[controller]
+law = "pd_gravity"
+kp = 100.0
+
+[trajectory.joint]
+type = "hold"
+"#;
+        let e = load(text).unwrap_or_else(|e| panic!("{e}"));
+        let shape = crate::model::FrictionShape {
+            smoothing: 0.05,
+            stribeck_velocity: 0.37,
+        };
+        assert_eq!(e.plant_model.friction_shape, shape);
+        assert_eq!(e.controller_model.friction_shape, shape);
+        // the default shape is the default plant's
+        let d = crate::sim::PlantFriction::default();
+        assert_eq!(
+            crate::model::FrictionShape::default(),
+            crate::model::FrictionShape {
+                smoothing: d.smoothing,
+                stribeck_velocity: d.stribeck_velocity
+            }
+        );
+        let n = e.plant_model.dof();
+        let mut frictionless = e.clone();
+        frictionless.controller_model = e.controller_model.clone().without_friction();
+        let mut a = e.build_controller().unwrap();
+        let mut b = frictionless.build_controller().unwrap();
+        let q = e.q0.clone();
+        let qd: Vec<f64> = (0..n).map(|i| 0.05 + 0.04 * i as f64).collect();
+        let (mut oa, mut ob) = (ControlOutput::new(n), ControlOutput::new(n));
+        a.compute(0.0, &q, &qd, &mut oa);
+        b.compute(0.0, &q, &qd, &mut ob);
+        let fr = &e.plant.friction;
+        for (i, &qdi) in qd.iter().enumerate().take(n) {
+            let f = &e.plant_model.joints[i].friction;
+            // what the plant subtracts (sim::Plant's external torque)
+            let plant = joint_friction(f, qdi, fr.smoothing, fr.stribeck_velocity);
+            let default = joint_friction(f, qdi, d.smoothing, d.stribeck_velocity);
+            assert!(
+                (plant - default).abs() > 1e-3,
+                "joint {i}: the shapes must differ"
+            );
+            let comp = oa.tau[i] - ob.tau[i];
+            assert!((comp - plant).abs() < 1e-12, "joint {i}: {comp} vs {plant}");
+        }
     }
 
     #[test]

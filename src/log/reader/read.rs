@@ -2,7 +2,6 @@
 //! [`fuzz_one`].
 
 use std::collections::HashMap;
-use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
 
@@ -18,7 +17,8 @@ pub fn read_file<V: LogVisitor>(
     visitor: &mut V,
     opts: &ReadOptions,
 ) -> Result<ReadReport, ReadError> {
-    let file = File::open(path).map_err(|source| ReadError::Io {
+    // only a regular file: a FIFO would block the reader forever
+    let file = crate::model::open_regular(path).map_err(|source| ReadError::Io {
         path: path.display().to_string(),
         source,
     })?;
