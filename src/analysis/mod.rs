@@ -40,6 +40,7 @@ pub mod report;
 mod run;
 pub mod series;
 pub mod stats;
+pub mod table;
 pub mod timing;
 
 use std::collections::BTreeMap;
