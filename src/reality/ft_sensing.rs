@@ -162,8 +162,8 @@ impl FtSensing {
         }
         match self.alpha {
             Some(a) if self.started => {
-                for i in 0..6 {
-                    self.filtered[i] += a * (x[i] - self.filtered[i]);
+                for (f, xi) in self.filtered.iter_mut().zip(x) {
+                    *f += a * (xi - *f);
                 }
             }
             _ => self.filtered = x,
