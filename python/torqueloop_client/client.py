@@ -57,6 +57,112 @@ _RECORD_HEAD = struct.Struct("<Q")
 _RECORD_TAIL = struct.Struct("<QQdII")
 _NAN = float("nan")
 _COMMAND_MSG_SIZE = 384
+# A run's nonce reaches its processes in this environment variable (32 hex
+# digits) or the plant's run file (docs/PROTOCOL.md §2).
+NONCE_ENV = "TORQUELOOP_RUN_NONCE"
+
+
+def ipc_root() -> str:
+    """The iceoryx2 root directory of this user's runs, as the Rust side
+    computes it (src/ipc/user.rs): $TORQUELOOP_IPC_ROOT, else
+    $XDG_RUNTIME_DIR/torqueloop, else /tmp/torqueloop-<uid>."""
+    root = os.environ.get("TORQUELOOP_IPC_ROOT")
+    if root:
+        return root
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    if xdg and os.path.isabs(xdg):
+        return os.path.join(xdg, "torqueloop")
+    return f"/tmp/torqueloop-{os.geteuid()}"
+
+
+def ipc_prefix() -> str:
+    """The /dev/shm name prefix of this user's runs: tl<uid>_."""
+    return f"tl{os.geteuid()}_"
+
+
+def ipc_config() -> "iox.config.Config":
+    """iceoryx2's configuration with this user's private root (created 0700;
+    one that is a symlink, not a directory, another user's or accessible to
+    group or others is refused, as the Rust side refuses it) and prefix."""
+    import stat
+
+    root = ipc_root()
+    try:
+        os.mkdir(root, 0o700)
+    except FileExistsError:
+        pass
+    st = os.lstat(root)
+    why = None
+    if stat.S_ISLNK(st.st_mode):
+        why = "it is a symbolic link (not followed)"
+    elif not stat.S_ISDIR(st.st_mode):
+        why = "it is not a directory"
+    elif st.st_uid != os.geteuid():
+        why = f"it belongs to user {st.st_uid}, not to this user ({os.geteuid()})"
+    elif st.st_mode & 0o077:
+        why = f"its mode is {stat.S_IMODE(st.st_mode):04o}: group or others have access (must be 0700)"
+    if why:
+        raise Refused(f"{root}: refusing to use it for iceoryx2's shared state: {why}")
+    cfg = iox.config.default()
+    g = cfg.global_cfg
+    g.root_path = iox.Path.new(root.rstrip("/") + "/")
+    g.prefix = iox.FileName.new(ipc_prefix())
+    return cfg
+
+
+def secure_global_mgmt():
+    """iceoryx2 creates its global management segment 0666: check that
+    ours belongs to this user and make it 0600 (as src/ipc/user.rs does)."""
+    prefix = ipc_prefix()
+    try:
+        names = os.listdir("/dev/shm")
+    except OSError:
+        return
+    for n in names:
+        if not (n.startswith(prefix) and n.endswith(".global_mgmt")):
+            continue
+        path = os.path.join("/dev/shm", n)
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        try:
+            st = os.fstat(fd)
+            if st.st_uid != os.geteuid():
+                raise Refused(
+                    f"{path}: refusing to use it for iceoryx2's shared state: it belongs to "
+                    f"user {st.st_uid}, not to this user ({os.geteuid()}); remove it"
+                )
+            if st.st_mode & 0o077:
+                os.fchmod(fd, 0o600)
+        finally:
+            os.close(fd)
+
+
+def _run_file(experiment: str, run: str) -> Path:
+    return Path(ipc_root()) / "runs" / f"{experiment}.{run}"
+
+
+def read_run_file(experiment: str, run: str) -> dict:
+    """The plant's run file: {"pid": int, "nonce": bytes(16)}."""
+    out = {}
+    for line in _run_file(experiment, run).read_text().splitlines():
+        k, _, v = line.partition(" ")
+        out[k] = v.strip()
+    return {"pid": int(out["pid"]), "nonce": bytes.fromhex(out["nonce"])}
+
+
+def runs_of(experiment: str, config=None) -> list:
+    """The run ids (16 hex digits) of `experiment` whose services exist."""
+    cfg = config if config is not None else ipc_config()
+    prefix = f"torqueloop/{experiment}/"
+    runs = set()
+    for details in iox.Service.list(cfg, iox.ServiceType.Ipc):
+        name = details.name().to_string()
+        if name.startswith(prefix) and name.endswith("/state"):
+            run = name[len(prefix):-len("/state")]
+            if len(run) == 16 and all(c in "0123456789abcdef" for c in run):
+                runs.add(run)
+    return sorted(runs)
+
+
 # How often a waiting client looks for a dead or departed plant.
 PLANT_CHECK_NS = 20_000_000
 _STATE_SLOT_SIZE = ctypes.sizeof(StateSlot)
@@ -210,6 +316,7 @@ class Client:
         check_experiment: bool = True,
         log: bool = True,
         protocol_version: int = PROTOCOL_VERSION,
+        run_id: Optional[str] = None,
     ):
         if wait not in ("event", "spin"):
             raise ValueError(f"wait = {wait!r}: 'event' or 'spin'")
@@ -229,13 +336,17 @@ class Client:
         self._received_ns = 0
         self._old_sigterm = None
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
+        self._config = ipc_config()
         self._node = (
             iox.NodeBuilder.new()
             .name(iox.NodeName.new(node_name))
+            .config(self._config)
             .signal_handling_mode(iox.SignalHandlingMode.Disabled)
             .create(iox.ServiceType.Ipc)
         )
+        secure_global_mgmt()
         self._node.try_cleanup_dead_nodes()
+        self.run_id = self._find_run(run_id, attach_timeout)
         self._open(attach_timeout)
         self._slot = StateSlot()
         self._slot_addr = ctypes.addressof(self._slot)
@@ -268,7 +379,53 @@ class Client:
     # -- attaching ---------------------------------------------------------
 
     def _service(self, suffix: str) -> "iox.ServiceName":
-        return iox.ServiceName.new(f"torqueloop/{self.experiment}/{suffix}")
+        return iox.ServiceName.new(f"torqueloop/{self.experiment}/{self.run_id}/{suffix}")
+
+    def _find_run(self, run_id: Optional[str], attach_timeout: float) -> str:
+        """The run to attach to: `run_id`, or the one run of the experiment
+        (waited for up to `attach_timeout`); several runs are refused,
+        listing them. Also reads the run's nonce ($TORQUELOOP_RUN_NONCE, or
+        the plant's run file) for the log batches."""
+        if run_id is not None:
+            run_id = run_id.lower().rjust(16, "0")
+        give_up = time.monotonic() + attach_timeout
+        while True:
+            if run_id is None:
+                runs = runs_of(self.experiment, self._config)
+                if len(runs) > 1:
+                    def pid(r):
+                        try:
+                            return str(read_run_file(self.experiment, r)["pid"])
+                        except (OSError, KeyError, ValueError):
+                            return "unknown"
+                    listed = "; ".join(f"--run-id {r} (plant PID {pid(r)})" for r in runs)
+                    raise Refused(
+                        f"{len(runs)} runs of experiment {_q(self.experiment)} are running; "
+                        f"pick one with run_id=: {listed}"
+                    )
+                chosen = runs[0] if runs else None
+            else:
+                chosen = run_id
+            nonce = None
+            if chosen is not None:
+                env = os.environ.get(NONCE_ENV)
+                if env:
+                    nonce = bytes.fromhex(env.strip())
+                else:
+                    try:
+                        nonce = read_run_file(self.experiment, chosen)["nonce"]
+                    except (OSError, KeyError, ValueError):
+                        nonce = None
+            if chosen is not None and nonce is not None:
+                self.nonce = nonce
+                return chosen
+            if time.monotonic() > give_up:
+                raise PlantLost(
+                    f"no plant for experiment {_q(self.experiment)} within {attach_timeout:g} s "
+                    f"(no run of it: its services torqueloop/{self.experiment}/<run>/… do not "
+                    f"exist); start `torqueloop run EXP.toml --external-controller` first"
+                )
+            time.sleep(0.01)
 
     def _open(self, attach_timeout: float):
         """Open the four services (retrying until the plant has created
@@ -292,7 +449,7 @@ class Client:
                 if time.monotonic() > give_up:
                     raise PlantLost(
                         f"no plant for experiment {_q(self.experiment)} within {attach_timeout:g} s "
-                        f"(its services torqueloop/{self.experiment}/… do not exist: {last!r}); "
+                        f"(its services torqueloop/{self.experiment}/{self.run_id}/… do not exist: {last!r}); "
                         f"start `torqueloop run EXP.toml --external-controller` first"
                     ) from e
                 time.sleep(0.01)
@@ -314,7 +471,7 @@ class Client:
                     self._node.try_cleanup_dead_nodes()
                     continue
                 raise Refused(
-                    f"torqueloop/{self.experiment}/command already has a writer: another "
+                    f"torqueloop/{self.experiment}/{self.run_id}/command already has a writer: another "
                     f"controller is attached to experiment {_q(self.experiment)} ({e!r})"
                 ) from e
         self._entry_mut = None
@@ -330,7 +487,7 @@ class Client:
             self._entry_update = getattr(self._entry_mut, "__update_data_ptr")
         if self._entry_mut is None:
             raise Refused(
-                f"all {COMMAND_SLOTS} entries of torqueloop/{self.experiment}/command are held "
+                f"all {COMMAND_SLOTS} entries of torqueloop/{self.experiment}/{self.run_id}/command are held "
                 f"by crashed controllers: restart the plant"
             )
         self._listener = self._state_event.listener_builder().create()

@@ -119,7 +119,11 @@ pub fn bad_input<T>(message: impl Into<String>) -> anyhow::Result<T> {
 
 /// Process exit code for an error returned by [`Command::run`].
 pub fn exit_code(err: &anyhow::Error) -> u8 {
-    if err.chain().any(|e| e.is::<BadInput>()) {
+    let ipc_bad_input = |e: &(dyn std::error::Error + 'static)| {
+        e.downcast_ref::<crate::ipc::IpcError>()
+            .is_some_and(crate::ipc::IpcError::is_bad_input)
+    };
+    if err.chain().any(|e| e.is::<BadInput>() || ipc_bad_input(e)) {
         EXIT_BAD_INPUT
     } else if err.chain().any(|e| e.is::<PeerLost>()) {
         EXIT_PEER_LOST

@@ -13,6 +13,7 @@ use clap::Args;
 use super::{BadInput, EXIT_BAD_INPUT, LoopFailure, PeerLost, bad_input};
 use crate::config::{ClockMode, Experiment, Overrides};
 use crate::ipc::telemetry::ForwarderStats;
+use crate::ipc::{RunId, RunIdentity};
 use crate::process::launcher::{self, Launch, Notice, Role};
 use crate::process::loops::{
     self, ControllerOutcome, LoopOptions, NanInjection, PlantOutcome, ProcessError,
@@ -202,6 +203,12 @@ pub struct LoopArgs {
     /// `run --external-controller` passes its `--attach-timeout`).
     #[arg(long, value_name = "S", value_parser = parse_timeout)]
     pub attach_timeout: Option<f64>,
+    /// The run (16 hex digits, as `run` and the plant print it). Plant:
+    /// without it, it draws one and prints it. Controller: without it, it
+    /// attaches to the one running run of the experiment (exit 2 listing
+    /// them when several run).
+    #[arg(long, value_name = "RUN")]
+    pub run_id: Option<RunId>,
     #[command(flatten)]
     pub inject: InjectArgs,
 }
@@ -228,14 +235,39 @@ fn print_histograms(who: &str, h: &[(&'static str, crate::rt::LatencyStats)]) {
     }
 }
 
-fn loop_options(args: &LoopArgs) -> LoopOptions {
+fn loop_options(args: &LoopArgs, run: Option<RunIdentity>) -> LoopOptions {
     LoopOptions {
         wait_for_recorder: args
             .wait_recorder
             .then_some(Duration::from_secs(RECORDER_WAIT_S)),
         inject_nan: args.inject.injection(),
         attach_timeout: args.attach_timeout.map(Duration::from_secs_f64),
+        run,
     }
+}
+
+/// The plant's run: `--run-id` with the nonce `run` handed down (or a
+/// fresh one), else a fresh run, whose id is printed for the processes
+/// that join it by hand.
+fn plant_run(args: &LoopArgs) -> anyhow::Result<RunIdentity> {
+    let nonce = crate::ipc::Nonce::from_env()
+        .map_err(|e| anyhow::Error::new(BadInput(e.into())))?
+        .unwrap_or_else(crate::ipc::Nonce::random);
+    Ok(match args.run_id {
+        Some(id) => RunIdentity { id, nonce },
+        None => {
+            let run = RunIdentity {
+                id: RunId::random(),
+                nonce,
+            };
+            eprintln!(
+                "plant: run id {} (a controller or recorder started by hand finds it; \
+                 when several runs of the experiment exist, pass --run-id {})",
+                run.id, run.id
+            );
+            run
+        }
+    })
 }
 
 /// A loop's error with the exit code it deserves: 4 for a lost peer, 2 for
@@ -264,8 +296,9 @@ pub fn run_plant(args: &LoopArgs) -> anyhow::Result<()> {
     if args.inject.inject_nan_after.is_some() {
         return bad_input("--inject-nan-after is a controller option");
     }
-    let out: PlantOutcome =
-        loops::run_plant(&exp, &loop_options(args)).map_err(|e| loop_error("plant", e))?;
+    let run = plant_run(args)?;
+    let out: PlantOutcome = loops::run_plant(&exp, &loop_options(args, Some(run)))
+        .map_err(|e| loop_error("plant", e))?;
     print_rt("plant", &out.rt);
     let s = &out.summary;
     println!(
@@ -401,7 +434,23 @@ fn print_telemetry(who: &str, t: &ForwarderStats) {
 /// `torqueloop controller`.
 pub fn run_controller(args: &LoopArgs) -> anyhow::Result<()> {
     let exp = load(&args.config, &args.overrides)?;
-    let out: ControllerOutcome = loops::run_controller(&exp, &loop_options(args))
+    // With --run-id: that run (its nonce from `run` or the plant's run
+    // file); without: the link finds the one run of the experiment.
+    let run = match args.run_id {
+        Some(id) => Some(
+            crate::ipc::run::join_run(
+                &exp.name,
+                Some(id),
+                Duration::from_secs_f64(
+                    args.attach_timeout
+                        .unwrap_or(loops::STARTUP_TIMEOUT_NS as f64 * 1e-9),
+                ),
+            )
+            .map_err(|e| loop_error("controller", e.into()))?,
+        ),
+        None => None,
+    };
+    let out: ControllerOutcome = loops::run_controller(&exp, &loop_options(args, run))
         .map_err(|e| loop_error("controller", e))?;
     print_rt("controller", &out.rt);
     println!(
@@ -448,6 +497,11 @@ pub struct RecordArgs {
     /// Also write the recorder's statistics as JSON to this file.
     #[arg(long)]
     pub summary_json: Option<PathBuf>,
+    /// The run to record (16 hex digits); without it, the one running run
+    /// of the experiment (waited for up to 30 s; exit 2 listing them when
+    /// several run).
+    #[arg(long, value_name = "RUN")]
+    pub run_id: Option<RunId>,
 }
 
 /// The log file of an experiment: `--out`, else the file's `out`, else
@@ -485,7 +539,17 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
         ),
         None => None,
     };
-    let opts = recorder::RecorderOptions { live, attach };
+    if let Some(w) = live
+        .as_ref()
+        .and_then(crate::process::live::exposure_warning)
+    {
+        eprintln!("record: {w}");
+    }
+    let opts = recorder::RecorderOptions {
+        live,
+        attach,
+        run: args.run_id,
+    };
     let stats = recorder::run_recorder_with(&exp, &out, &opts, || {}).map_err(recorder_error)?;
     println!(
         "record: {} messages to {} ({} plant + {} controller records, {} dropped, {} reports){}{}",
@@ -517,6 +581,13 @@ pub fn run_record(args: &RecordArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.summary_json {
         write_json(path, &serde_json::to_value(&stats)?)?;
+    }
+    if stats.foreign.total() > 0 {
+        eprintln!(
+            "record: warning: refused {} batches and {} reports that did not come from this run's \
+             processes (another process publishes on its log services); see the log's /events",
+            stats.foreign.batches, stats.foreign.reports
+        );
     }
     if stats.dropped() > 0 {
         eprintln!(
@@ -563,9 +634,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         crate::process::live::parse_addr(a).map_err(|e| anyhow::Error::new(BadInput(e.into())))?;
     }
     let log = (!args.no_record).then(|| log_path(&exp));
+    let identity = RunIdentity::random();
     println!(
-        "run: experiment {:?} ({}, {} Hz, {} s, {:?} clock), robot {}, log {}",
+        "run: experiment {:?} run {} ({}, {} Hz, {} s, {:?} clock), robot {}, log {}",
         exp.name,
+        identity.id,
         if args.external_controller {
             "external controller".to_string()
         } else {
@@ -597,11 +670,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             .then(|| Duration::from_secs_f64(args.attach_timeout)),
         clock: exp.clock,
         refusal_exit_code: EXIT_BAD_INPUT.into(),
+        run: Some(identity),
     };
     if args.external_controller {
         println!(
             "run: external controller: the plant waits up to {} s for a controller of experiment {:?} \
-             ({} DOF, {} Hz, protocol version {}) to attach to its services torqueloop/{}/…, e.g.\n  \
+             ({} DOF, {} Hz, protocol version {}) to attach to its services torqueloop/{}/{}/… \
+             (by experiment name, or with --run-id {} when several runs exist), e.g.\n  \
              cargo run --release --example pd_gravity_client -- --config {}\n  \
              python3 python/examples/pd_gravity.py --config {}",
             args.attach_timeout,
@@ -610,6 +685,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
             exp.rate_hz,
             crate::ipc::PROTOCOL_VERSION,
             exp.name,
+            identity.id,
+            identity.id,
             path.display(),
             path.display()
         );

@@ -35,6 +35,12 @@
 //! make no syscall but the clock and the IPC (`tests/client_alloc.rs`).
 //! A second client for an experiment that has one is refused at
 //! [`Client::connect`] (the command service has one writer).
+//!
+//! The client attaches to *the* running run of the experiment (its
+//! services are named after the run: `torqueloop/<exp>/<run>/…`); when
+//! several runs of it exist, [`Client::connect`] is refused with
+//! [`IpcError::SeveralRuns`](crate::ipc::IpcError::SeveralRuns), listing
+//! them: pick one with [`ClientOptions::run_id`].
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -43,7 +49,7 @@ use thiserror::Error;
 
 use crate::config::{ClockMode, ConfigError, Experiment, Overrides};
 use crate::ipc::telemetry::{DEFAULT_RING_CAPACITY, Overflow, TelemetryOptions};
-use crate::ipc::{CommandMsg, DofError, Handshake, StateMsg, state_flags};
+use crate::ipc::{CommandMsg, DofError, Handshake, RunId, StateMsg, state_flags};
 use crate::process::loops::{
     ControllerLink, ControllerOutcome, Expect, Flow, LinkSetup, Next, ProcessError,
     STARTUP_TIMEOUT_NS, controller_wait,
@@ -99,6 +105,7 @@ pub struct ClientOptions {
     attach_timeout: Duration,
     dof: Option<usize>,
     log: bool,
+    run: Option<RunId>,
 }
 
 impl ClientOptions {
@@ -111,7 +118,16 @@ impl ClientOptions {
             attach_timeout: Duration::from_nanos(STARTUP_TIMEOUT_NS),
             dof: None,
             log: true,
+            run: None,
         }
+    }
+
+    /// Attach to this run of the experiment (what `torqueloop run` and
+    /// the plant print). Without it the client attaches to *the* run of
+    /// the experiment, and is refused (exit 2) when several run.
+    pub fn run_id(mut self, run: RunId) -> Self {
+        self.run = Some(run);
+        self
     }
 
     /// Attach to the plant of this experiment file: every state's
@@ -215,6 +231,7 @@ impl Client {
                 let mut setup = LinkSetup::of(&exp, &crate::process::loops::LoopOptions::default());
                 setup.node_name = opts.node_name.clone();
                 setup.attach_timeout_ns = attach_timeout_ns;
+                setup.run = opts.run;
                 if let Some(w) = opts.wait {
                     setup.strategy = w;
                 } else if exp.clock == ClockMode::Realtime {
@@ -244,6 +261,7 @@ impl Client {
                 });
                 let setup = LinkSetup {
                     experiment: name.clone(),
+                    run: opts.run,
                     node_name: opts.node_name.clone(),
                     expect: Expect::FirstState {
                         dof: opts.dof.map(|d| d as u32),

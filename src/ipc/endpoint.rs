@@ -4,7 +4,7 @@
 
 use core::time::Duration;
 
-use iceoryx2::node::{Node, NodeBuilder, node_name::NodeName};
+use iceoryx2::node::{Node, node_name::NodeName};
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -17,15 +17,17 @@ use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactor
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 
 use super::error::{IpcError, SetupCause};
-use super::messages::{CommandMsg, StateMsg};
+use super::messages::{CommandMsg, PROTOCOL_VERSION, StateMsg, experiment_hash};
 use super::names::{
     CLEANUP_WAIT, COMMAND_SLOTS, ENTRY, EVENT_DATA, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_PEER_LEFT,
-    Key, MAX_EVENT_PORTS, MAX_NODES, MAX_READERS, SERVICE_PREFIX, ServiceNames, Svc, service_name,
+    Key, MAX_EVENT_PORTS, MAX_NODES, MAX_READERS, SERVICE_PREFIX, ServiceNames, Svc,
+    legacy_state_name, service_name,
 };
 use super::ports::{
     CommandPublisher, CommandSubscriber, Message, Publisher, StatePublisher, StateSubscriber,
     Subscriber,
 };
+use super::run::{self, RunId};
 use super::termination::{StopToken, install_termination_handler};
 
 /// Dead-node cleanup result.
@@ -55,13 +57,7 @@ pub(super) fn cleanup_dead_nodes(node: &Node<Svc>) -> CleanupReport {
 /// A node created with iceoryx2's silent dead-node cleanup switched off:
 /// the callers clean up (and report, or count deaths) themselves.
 pub(super) fn node_without_cleanup(name: &NodeName, what: &str) -> Result<Node<Svc>, IpcError> {
-    let mut config = iceoryx2::config::Config::global_config().clone();
-    config.global.node.cleanup_dead_nodes_on_creation = false;
-    NodeBuilder::new()
-        .name(name)
-        .config(&config)
-        .create::<Svc>()
-        .map_err(|e| IpcError::setup(what, e))
+    super::user::node(name, false, what)
 }
 
 /// Open the blackboard `name`, or create it with `initial` if it does not
@@ -202,11 +198,20 @@ fn open_or_create_event(node: &Node<Svc>, name: &str) -> Result<EventFactory<Svc
 #[derive(Debug, Clone)]
 pub struct EndpointBuilder {
     experiment: String,
+    run: Option<RunId>,
     node_name: String,
     events: bool,
 }
 
 impl EndpointBuilder {
+    /// The run to attach to. Without it, [`create`](Self::create) attaches
+    /// to *the* run of the experiment ([`run::resolve`]: an error when none
+    /// or several run).
+    pub fn run(mut self, run: RunId) -> Self {
+        self.run = Some(run);
+        self
+    }
+
     /// Name of the iceoryx2 node (shown by `iox2 node list`), default
     /// `"torqueloop"`; e.g. `"plant"`, `"controller"`, `"recorder"`.
     pub fn node_name(mut self, name: &str) -> Self {
@@ -226,7 +231,11 @@ impl EndpointBuilder {
     /// the four services and install the termination handler.
     /// Not real-time safe: call before the loop.
     pub fn create(self) -> Result<Endpoint, IpcError> {
-        let names = ServiceNames::for_experiment(&self.experiment)?;
+        let run = match self.run {
+            Some(r) => r,
+            None => run::resolve(&self.experiment)?,
+        };
+        let names = ServiceNames::for_run(&self.experiment, run)?;
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| IpcError::setup(format!("node name {:?}", self.node_name), e))?;
         // Nodes of crashed runs keep their ports (e.g. the one writer of a
@@ -260,6 +269,7 @@ impl EndpointBuilder {
             command_service,
             state_event,
             command_event,
+            legacy: core::cell::RefCell::new(None),
             node,
         })
     }
@@ -277,6 +287,8 @@ pub struct Endpoint {
     command_service: BlackboardFactory<Svc, Key>,
     state_event: EventFactory<Svc>,
     command_event: EventFactory<Svc>,
+    /// The legacy announcement (the plant's endpoint, once it publishes).
+    legacy: core::cell::RefCell<Option<BlackboardFactory<Svc, Key>>>,
     // Last: dropped after the services it owns.
     node: Node<Svc>,
 }
@@ -296,6 +308,7 @@ impl Endpoint {
     pub fn builder(experiment: &str) -> EndpointBuilder {
         EndpointBuilder {
             experiment: experiment.to_string(),
+            run: None,
             node_name: SERVICE_PREFIX.to_string(),
             events: true,
         }
@@ -309,6 +322,34 @@ impl Endpoint {
     /// The experiment name.
     pub fn experiment(&self) -> &str {
         &self.names.experiment
+    }
+
+    /// The run.
+    pub fn run(&self) -> RunId {
+        self.names.run
+    }
+
+    /// Open (or create) the legacy announcement `torqueloop/<exp>/state`
+    /// ([`super::names`]): one state of this build's protocol version, so
+    /// that a protocol-version-2 client, which looks for the state there,
+    /// is refused with "protocol version 3" instead of waiting. Plants of
+    /// several runs share it (it never changes: nobody writes it). A
+    /// failure is not fatal to the run and is returned for a warning.
+    pub fn announce_legacy(&self) -> Result<(), IpcError> {
+        if self.legacy.borrow().is_some() {
+            return Ok(());
+        }
+        let name = legacy_state_name(self.experiment())?;
+        let mut msg = StateMsg::zeroed();
+        msg.protocol_version = PROTOCOL_VERSION;
+        msg.experiment_hash = experiment_hash(self.experiment());
+        let slot = <StateMsg as super::ports::slot::Sealed>::slot(
+            super::ports::slot::Generation { epoch: 1, count: 1 },
+            msg,
+        );
+        let f = open_or_create_blackboard(&self.node, &name, slot)?;
+        *self.legacy.borrow_mut() = Some(f);
+        Ok(())
     }
 
     /// Dead nodes removed when this endpoint was created.
@@ -425,9 +466,14 @@ impl Endpoint {
         Subscriber::new(reader, self.listener(events, M::KIND)?, self.stop.clone())
     }
 
-    /// Publisher of states (the plant). At most one per experiment.
+    /// Publisher of states (the plant). At most one per run. Also opens
+    /// the legacy announcement ([`announce_legacy`](Self::announce_legacy);
+    /// a failure there is only warned about).
     pub fn state_publisher(&self) -> Result<StatePublisher, IpcError> {
         let writer = self.writer(&self.state_service, &self.names.state)?;
+        if let Err(e) = self.announce_legacy() {
+            eprintln!("warning: no legacy announcement for protocol-2 clients: {e}");
+        }
         let entry = writer
             .entry(&ENTRY)
             .map_err(|e| IpcError::setup("state entry", e))?;

@@ -49,6 +49,44 @@ pub enum IpcError {
         /// How long it waited.
         waited: Duration,
     },
+    /// iceoryx2's root directory (or a management segment) is not this
+    /// user's own private one (see [`super::user`]).
+    #[error(
+        "{path}: refusing to use it for iceoryx2's shared state: {reason} (see docs/SECURITY.md)"
+    )]
+    UnsafeIpcRoot {
+        /// The directory or file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Attaching by experiment name, and no run of it exists.
+    #[error("no run of experiment {experiment:?} is running (no plant publishes its state)")]
+    NoRun {
+        /// The experiment name.
+        experiment: String,
+    },
+    /// Attaching by experiment name, and several runs of it exist: the
+    /// user must pick one with `--run-id`.
+    #[error(
+        "{} runs of experiment {experiment:?} are running; pick one with --run-id: {}",
+        runs.len(),
+        runs.join("; ")
+    )]
+    SeveralRuns {
+        /// The experiment name.
+        experiment: String,
+        /// One line per run (run id, the plant's PID when known).
+        runs: Vec<String>,
+    },
+    /// A run's identity file (its nonce) could not be read or written.
+    #[error("run identity file {path}: {reason}")]
+    RunFile {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
     /// Creating the node, a service or a port failed.
     #[error("iceoryx2: {what} failed: {source}")]
     Setup {
@@ -67,6 +105,19 @@ impl IpcError {
             what: what.into(),
             source: source.into(),
         }
+    }
+
+    /// The user's to fix (exit code 2): an unsafe iceoryx2 root, no run or
+    /// several runs to attach to, an unreadable run identity file.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            IpcError::UnsafeIpcRoot { .. }
+                | IpcError::NoRun { .. }
+                | IpcError::SeveralRuns { .. }
+                | IpcError::RunFile { .. }
+                | IpcError::InvalidExperimentName { .. }
+        )
     }
 }
 

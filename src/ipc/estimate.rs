@@ -21,6 +21,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 use super::error::IpcError;
 use super::messages::{MAX_DOF, Peer};
 use super::names::{ServiceNames, Svc};
+use super::run::Nonce;
 use super::telemetry::{BATCH, LogAck, LogRecord, SUBSCRIBER_BUFFER, open_log_service};
 
 /// Estimated parameters a record holds: 10 inertial parameters for each of
@@ -96,6 +97,8 @@ pub struct EstimateBatch {
     pub epoch: u64,
     pub count: u32,
     pub reserved: u32,
+    /// The run's [`Nonce`] (see [`super::run`]).
+    pub nonce: [u64; 2],
     pub records: [EstimateRecord; BATCH],
 }
 
@@ -105,6 +108,7 @@ impl Default for EstimateBatch {
             epoch: 0,
             count: 0,
             reserved: 0,
+            nonce: [0; 2],
             records: [EstimateRecord::zeroed(); BATCH],
         }
     }
@@ -143,6 +147,18 @@ impl LogRecord for EstimateRecord {
 
     fn epoch(batch: &EstimateBatch) -> u64 {
         batch.epoch
+    }
+
+    fn set_nonce(batch: &mut EstimateBatch, nonce: Nonce) {
+        batch.nonce = nonce.0;
+    }
+
+    fn nonce(batch: &EstimateBatch) -> Nonce {
+        Nonce(batch.nonce)
+    }
+
+    fn claimed_count(batch: &EstimateBatch) -> usize {
+        batch.count as usize
     }
 
     fn ack_slot(ack: &mut LogAck) -> (&mut u64, &mut u64, &mut u64) {

@@ -49,9 +49,13 @@ pub const MAX_DOF: usize = 12;
 /// difference, naming both versions.
 ///
 /// Version 1 was the unversioned layout (a 344-byte `StateMsg`); version 2
-/// appended the version itself. Bump it with every change of a layout or a
+/// appended the version itself; version 3 names the services after the
+/// run (`torqueloop/<exp>/<run>/…`, [`super::names`]), keeps only a legacy
+/// announcement at version 2's `torqueloop/<exp>/state` that refuses
+/// version-2 clients by name, and carries the run's nonce in every
+/// telemetry batch, report and acknowledgement. Bump it with every change of a layout or a
 /// rule, and update docs/PROTOCOL.md (`tests/protocol_doc.rs` checks it).
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// One of the two loop processes, at either end of the messages: the plant
 /// (it writes [`StateMsg`]s) or the controller (it writes [`CommandMsg`]s).

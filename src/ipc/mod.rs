@@ -27,6 +27,7 @@
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! // controller process
+//! // attaches to the one running run of "demo" (`.run(id)` picks one)
 //! let ep = Endpoint::builder("demo").node_name("controller").create()?;
 //! let (states, commands) = ep.controller_ports()?;
 //! loop {
@@ -52,8 +53,10 @@ pub mod messages;
 pub mod monitor;
 pub mod names;
 pub mod ports;
+pub mod run;
 pub mod telemetry;
 pub mod termination;
+pub mod user;
 pub mod waiting;
 
 #[cfg(test)]
@@ -73,6 +76,7 @@ pub use ports::{
     CommandPublisher, CommandSubscriber, Message, Publisher, StatePublisher, StateSubscriber,
     Subscriber,
 };
+pub use run::{Nonce, RunId, RunIdentity};
 pub use telemetry::{
     ControllerRecord, Overflow, PlantRecord, ReportMsg, TelemetryOptions, TelemetryPipe,
     TelemetrySubscriber,

@@ -70,18 +70,19 @@ impl core::fmt::Debug for PeerMonitor {
 }
 
 impl PeerMonitor {
-    /// Start watching `peer` of `experiment`. `on_loss` is stopped when the
+    /// Start watching `peer` on the services `names` (one run of an
+    /// experiment). `on_loss` is stopped when the
     /// peer dies or leaves (the controller uses it to end its wait at once).
     /// Returns after the first poll, so a caller's baseline of
     /// [`deaths`](Self::deaths) already includes writers that were dead
     /// before it started. Not real-time safe.
     pub fn spawn(
-        experiment: &str,
+        names: &ServiceNames,
         peer: Peer,
         interval: Duration,
         on_loss: Option<StopToken>,
     ) -> Result<Self, IpcError> {
-        let names = ServiceNames::for_experiment(experiment)?;
+        let names = names.clone();
         let shared = Arc::new(MonitorShared::default());
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), IpcError>>();
         let sh = shared.clone();

@@ -1,24 +1,32 @@
-//! What the iceoryx2 services of one experiment are called, and the
-//! settings every process opens them with.
+//! What the iceoryx2 services of one run are called, and the settings
+//! every process opens them with.
 //!
-//! Per experiment `<exp>` there are nine services:
+//! Per run `<run>` (its [`RunId`], 16 hex digits: [`super::run`]) of
+//! experiment `<exp>` there are nine services:
 //!
 //! | service                          | pattern    | content                      |
 //! |----------------------------------|------------|------------------------------|
-//! | `torqueloop/<exp>/state`         | blackboard | newest [`StateMsg`](super::StateMsg) |
-//! | `torqueloop/<exp>/command`       | blackboard | newest [`CommandMsg`](super::CommandMsg) per entry ([`COMMAND_SLOTS`]) |
-//! | `torqueloop/<exp>/state_event`   | event      | "new state" wake-ups         |
-//! | `torqueloop/<exp>/command_event` | event      | "new command" wake-ups       |
-//! | `torqueloop/<exp>/log/plant`     | pub-sub    | every plant tick (recorder)  |
-//! | `torqueloop/<exp>/log/controller`| pub-sub    | every command (recorder)     |
-//! | `torqueloop/<exp>/log/report`    | pub-sub    | end-of-run reports           |
-//! | `torqueloop/<exp>/log/ack`       | blackboard | what the recorder has taken  |
-//! | `torqueloop/<exp>/log/estimate`  | pub-sub    | every parameter estimate (adaptive laws) |
+//! | `torqueloop/<exp>/<run>/state`         | blackboard | newest [`StateMsg`](super::StateMsg) |
+//! | `torqueloop/<exp>/<run>/command`       | blackboard | newest [`CommandMsg`](super::CommandMsg) per entry ([`COMMAND_SLOTS`]) |
+//! | `torqueloop/<exp>/<run>/state_event`   | event      | "new state" wake-ups         |
+//! | `torqueloop/<exp>/<run>/command_event` | event      | "new command" wake-ups       |
+//! | `torqueloop/<exp>/<run>/log/plant`     | pub-sub    | every plant tick (recorder)  |
+//! | `torqueloop/<exp>/<run>/log/controller`| pub-sub    | every command (recorder)     |
+//! | `torqueloop/<exp>/<run>/log/report`    | pub-sub    | end-of-run reports           |
+//! | `torqueloop/<exp>/<run>/log/ack`       | blackboard | what the recorder has taken  |
+//! | `torqueloop/<exp>/<run>/log/estimate`  | pub-sub    | every parameter estimate (adaptive laws) |
 //!
 //! The first four are opened by the [`Endpoint`](super::Endpoint) (why the
 //! data services are blackboards: see [`super::ports`]); the five `log/`
 //! services by [`super::telemetry`] (`log/estimate`: [`super::estimate`]): the loops reach them through a
 //! forwarder thread.
+//!
+//! Besides, every plant keeps the *legacy announcement*
+//! `torqueloop/<exp>/state` ([`legacy_state_name`]): the state blackboard
+//! where protocol version 2 looked for it, holding one state with this
+//! build's [`PROTOCOL_VERSION`](super::PROTOCOL_VERSION), so that a client
+//! of version 2 is refused at once ("protocol version 3") instead of
+//! waiting for a plant that never publishes there.
 //!
 //! All service settings are constants of this module (not configuration),
 //! so every process opens the services with identical settings and opening
@@ -30,6 +38,7 @@ use core::time::Duration;
 use iceoryx2::service::service_name::ServiceName;
 
 use super::error::IpcError;
+use super::run::RunId;
 
 /// The iceoryx2 service flavour: inter-process, single-threaded ports.
 pub type Svc = iceoryx2::service::ipc::Service;
@@ -100,39 +109,43 @@ pub fn validate_experiment_name(name: &str) -> Result<(), IpcError> {
     }
 }
 
-/// The nine service names of one experiment.
+/// The nine service names of one run of an experiment (`<exp>/<run>`
+/// below stands for the experiment name and the run id).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The experiment name.
     pub experiment: String,
-    /// `torqueloop/<exp>/state`
+    /// The run.
+    pub run: RunId,
+    /// `torqueloop/<exp>/<run>/state`
     pub state: String,
-    /// `torqueloop/<exp>/command`
+    /// `torqueloop/<exp>/<run>/command`
     pub command: String,
-    /// `torqueloop/<exp>/state_event`
+    /// `torqueloop/<exp>/<run>/state_event`
     pub state_event: String,
-    /// `torqueloop/<exp>/command_event`
+    /// `torqueloop/<exp>/<run>/command_event`
     pub command_event: String,
-    /// `torqueloop/<exp>/log/plant` (publish-subscribe, every plant tick)
+    /// `torqueloop/<exp>/<run>/log/plant` (publish-subscribe, every plant tick)
     pub log_plant: String,
-    /// `torqueloop/<exp>/log/controller` (publish-subscribe, every command)
+    /// `torqueloop/<exp>/<run>/log/controller` (publish-subscribe, every command)
     pub log_controller: String,
-    /// `torqueloop/<exp>/log/report` (publish-subscribe, end-of-run reports)
+    /// `torqueloop/<exp>/<run>/log/report` (publish-subscribe, end-of-run reports)
     pub log_report: String,
-    /// `torqueloop/<exp>/log/ack` (blackboard, what the recorder has taken)
+    /// `torqueloop/<exp>/<run>/log/ack` (blackboard, what the recorder has taken)
     pub log_ack: String,
-    /// `torqueloop/<exp>/log/estimate` (publish-subscribe, every parameter
+    /// `torqueloop/<exp>/<run>/log/estimate` (publish-subscribe, every parameter
     /// estimate of an adaptive law)
     pub log_estimate: String,
 }
 
 impl ServiceNames {
-    /// Names for `experiment` (validated).
-    pub fn for_experiment(experiment: &str) -> Result<Self, IpcError> {
+    /// Names for run `run` of `experiment` (validated).
+    pub fn for_run(experiment: &str, run: RunId) -> Result<Self, IpcError> {
         validate_experiment_name(experiment)?;
-        let base = format!("{SERVICE_PREFIX}/{experiment}");
+        let base = format!("{SERVICE_PREFIX}/{experiment}/{run}");
         Ok(Self {
             experiment: experiment.to_string(),
+            run,
             state: format!("{base}/state"),
             command: format!("{base}/command"),
             state_event: format!("{base}/state_event"),
@@ -146,13 +159,21 @@ impl ServiceNames {
     }
 }
 
+/// `torqueloop/<exp>/state`: where protocol version 2 clients look for
+/// the state; now the legacy announcement (see the module documentation).
+pub fn legacy_state_name(experiment: &str) -> Result<String, IpcError> {
+    validate_experiment_name(experiment)?;
+    Ok(format!("{SERVICE_PREFIX}/{experiment}/state"))
+}
+
 /// `n` as an iceoryx2 service name.
 pub(super) fn service_name(n: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(n).map_err(|e| IpcError::setup(format!("service name {n:?}"), e))
 }
 
-/// The iceoryx2 services of `experiment` that exist on this machine
-/// (`torqueloop/<experiment>/…`), e.g. to check that a run left nothing
+/// The iceoryx2 services of `experiment` (every run's, and the legacy
+/// announcement) that exist for this user (`torqueloop/<experiment>/…`,
+/// in this user's iceoryx2 root: [`super::user`]), e.g. to check that a run left nothing
 /// behind. A service exists while any node — alive, or dead and not yet
 /// cleaned up — is attached to it. Not real-time safe.
 pub fn existing_services(experiment: &str) -> Result<Vec<String>, IpcError> {
@@ -160,7 +181,7 @@ pub fn existing_services(experiment: &str) -> Result<Vec<String>, IpcError> {
     validate_experiment_name(experiment)?;
     let prefix = format!("{SERVICE_PREFIX}/{experiment}/");
     let mut out = Vec::new();
-    Svc::list(iceoryx2::config::Config::global_config(), |details| {
+    Svc::list(super::user::config()?, |details| {
         let name = details.static_details.name().as_str();
         if name.starts_with(&prefix) {
             out.push(name.to_string());

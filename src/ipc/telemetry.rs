@@ -44,7 +44,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use iceoryx2::node::{Node, NodeBuilder, node_name::NodeName};
+use iceoryx2::node::{Node, node_name::NodeName};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
@@ -56,6 +56,7 @@ use super::endpoint::{cleanup_dead_nodes, open_or_create_blackboard, open_retryi
 use super::error::IpcError;
 use super::messages::{CommandMsg, MAX_DOF, Peer, StateMsg};
 use super::names::{ENTRY, Key, MAX_NODES, ServiceNames, Svc, service_name};
+use super::run::{Nonce, RunIdentity};
 use crate::rt::clock::now_ns;
 
 /// Records per published batch.
@@ -293,6 +294,13 @@ pub trait LogRecord: Copy + Send + Debug + Default + 'static {
     fn set_epoch(batch: &mut Self::Batch, epoch: u64);
     /// The sender's epoch of a received batch.
     fn epoch(batch: &Self::Batch) -> u64;
+    /// Stamp the run's nonce into the batch header.
+    fn set_nonce(batch: &mut Self::Batch, nonce: Nonce);
+    /// The nonce a received batch carries.
+    fn nonce(batch: &Self::Batch) -> Nonce;
+    /// The record count the header claims (may exceed [`BATCH`] in a
+    /// forged batch: [`records`](Self::records) never reads past it).
+    fn claimed_count(batch: &Self::Batch) -> usize;
     /// This stream's (epoch, records, reports) counters in the recorder's
     /// acknowledgement; by default those of [`SOURCE`](Self::SOURCE).
     fn ack_slot(ack: &mut LogAck) -> (&mut u64, &mut u64, &mut u64) {
@@ -312,6 +320,9 @@ macro_rules! batch_type {
             pub epoch: u64,
             pub count: u32,
             pub reserved: u32,
+            /// The run's [`Nonce`]: a batch without its own run's nonce
+            /// is refused by the recorder.
+            pub nonce: [u64; 2],
             pub records: [$rec; BATCH],
         }
 
@@ -321,6 +332,7 @@ macro_rules! batch_type {
                     epoch: 0,
                     count: 0,
                     reserved: 0,
+                    nonce: [0; 2],
                     records: [<$rec>::zeroed(); BATCH],
                 }
             }
@@ -360,6 +372,18 @@ macro_rules! batch_type {
             fn epoch(batch: &$batch) -> u64 {
                 batch.epoch
             }
+
+            fn set_nonce(batch: &mut $batch, nonce: Nonce) {
+                batch.nonce = nonce.0;
+            }
+
+            fn nonce(batch: &$batch) -> Nonce {
+                Nonce(batch.nonce)
+            }
+
+            fn claimed_count(batch: &$batch) -> usize {
+                batch.count as usize
+            }
         }
     };
 }
@@ -398,6 +422,8 @@ pub mod report_kind {
 pub struct ReportMsg {
     /// Epoch of the sending pipe (set by the forwarder).
     pub epoch: u64,
+    /// The run's [`Nonce`] (set by the forwarder; checked by the recorder).
+    pub nonce: [u64; 2],
     /// [`Peer`] as u32.
     pub source: u32,
     /// [`report_kind`].
@@ -412,6 +438,7 @@ impl Default for ReportMsg {
     fn default() -> Self {
         Self {
             epoch: 0,
+            nonce: [0; 2],
             source: 0,
             kind: 0,
             name_len: 0,
@@ -483,6 +510,9 @@ impl ReportMsg {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("torqueloop::LogAck")]
 pub struct LogAck {
+    /// The recorder's run [`Nonce`]: a forwarder believes only an
+    /// acknowledgement of its own run.
+    pub nonce: [u64; 2],
     pub plant_epoch: u64,
     pub plant_records: u64,
     pub plant_reports: u64,
@@ -573,10 +603,7 @@ pub(super) fn open_log_service<T: ZeroCopySend + Debug + 'static>(
 fn log_node(name: &str) -> Result<Node<Svc>, IpcError> {
     let node_name =
         NodeName::new(name).map_err(|e| IpcError::setup(format!("node name {name:?}"), e))?;
-    NodeBuilder::new()
-        .name(&node_name)
-        .create::<Svc>()
-        .map_err(|e| IpcError::setup("node creation", e))
+    super::user::node(&node_name, true, "node creation")
 }
 
 /// What to do with a record when the ring is full.
@@ -593,6 +620,11 @@ pub enum Overflow {
 #[derive(Debug, Clone)]
 pub struct TelemetryOptions {
     pub experiment: String,
+    /// The run whose log services the pipe publishes on, and whose nonce
+    /// it carries; `None` until whoever attaches knows it
+    /// ([`ControllerLink`](crate::process::loops::ControllerLink) fills it
+    /// in). [`TelemetryPipe::spawn`] needs it.
+    pub run: Option<RunIdentity>,
     /// Ring capacity in records.
     pub ring_capacity: usize,
     pub overflow: Overflow,
@@ -606,6 +638,7 @@ impl TelemetryOptions {
     pub fn new(experiment: &str) -> Self {
         Self {
             experiment: experiment.to_string(),
+            run: None,
             ring_capacity: DEFAULT_RING_CAPACITY,
             overflow: Overflow::Drop,
             wait_for_subscriber: None,
@@ -657,7 +690,13 @@ impl<R: LogRecord> TelemetryPipe<R> {
     /// so the forwarder inherits neither SCHED_FIFO nor the pinning.
     /// Not real-time safe.
     pub fn spawn(opts: &TelemetryOptions) -> Result<Self, IpcError> {
-        let names = ServiceNames::for_experiment(&opts.experiment)?;
+        let run = opts.run.ok_or_else(|| {
+            IpcError::setup(
+                "the telemetry pipe",
+                "TelemetryOptions::run is not set (the run's identity is needed)",
+            )
+        })?;
+        let names = ServiceNames::for_run(&opts.experiment, run.id)?;
         let (producer, consumer) = rtrb::RingBuffer::<R>::new(opts.ring_capacity.max(BATCH));
         let (report_tx, report_rx) = mpsc::channel::<ReportMsg>();
         let (ready_tx, ready_rx) = mpsc::channel::<Result<bool, IpcError>>();
@@ -669,6 +708,7 @@ impl<R: LogRecord> TelemetryPipe<R> {
             .spawn(move || {
                 forward::<R>(
                     names,
+                    run.nonce,
                     consumer,
                     report_rx,
                     ready_tx,
@@ -777,6 +817,7 @@ impl<R: LogRecord> Drop for TelemetryPipe<R> {
 
 fn forward<R: LogRecord>(
     names: ServiceNames,
+    nonce: Nonce,
     mut consumer: rtrb::Consumer<R>,
     reports: mpsc::Receiver<ReportMsg>,
     ready: mpsc::Sender<Result<bool, IpcError>>,
@@ -832,6 +873,7 @@ fn forward<R: LogRecord>(
         ..ForwarderStats::default()
     };
     let mut batch = Box::<R::Batch>::default();
+    R::set_nonce(&mut batch, nonce);
     let mut first_at: Option<Instant> = None;
     let mut last_cleanup = Instant::now();
     loop {
@@ -876,6 +918,7 @@ fn forward<R: LogRecord>(
     // pipe finished, so this ends).
     while let Ok(mut msg) = reports.recv() {
         msg.epoch = epoch;
+        msg.nonce = nonce.0;
         match report_publisher.send_copy(msg) {
             Ok(_) => stats.reports_sent += 1,
             Err(_) => stats.send_errors += 1,
@@ -887,10 +930,10 @@ fn forward<R: LogRecord>(
         let t0 = Instant::now();
         // A recorder that leaves (stopped by a signal) will not acknowledge.
         while t0.elapsed() < ACK_TIMEOUT && service.dynamic_config().number_of_subscribers() > 0 {
-            if ack
-                .0
-                .get()
-                .covers_stream::<R>(epoch, stats.records_sent, stats.reports_sent)
+            let a = *ack.0.get();
+            // Only the acknowledgement of this run's recorder counts.
+            if a.nonce == nonce.0
+                && a.covers_stream::<R>(epoch, stats.records_sent, stats.reports_sent)
             {
                 stats.acknowledged = true;
                 break;
@@ -957,8 +1000,27 @@ type AckWriter = (
     iceoryx2::service::port_factory::blackboard::PortFactory<Svc, Key>,
 );
 
+/// What a recorder refused: batches and reports that do not carry its
+/// run's [`Nonce`] (another process publishing on the run's log services)
+/// or that are implausible (a record count beyond [`BATCH`], an unknown
+/// source). They are not recorded and not acknowledged.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ForeignTelemetry {
+    pub batches: u64,
+    pub reports: u64,
+}
+
+impl ForeignTelemetry {
+    /// Batches and reports together.
+    pub fn total(&self) -> u64 {
+        self.batches + self.reports
+    }
+}
+
 /// The recorder's end: subscribers on the three log services.
 pub struct TelemetrySubscriber {
+    nonce: Nonce,
+    foreign: core::cell::Cell<ForeignTelemetry>,
     ack: core::cell::Cell<LogAck>,
     ack_entry: Option<AckWriter>,
     _node: Node<Svc>,
@@ -986,10 +1048,11 @@ pub enum Received<'a> {
 }
 
 impl TelemetrySubscriber {
-    /// Subscribe to the log services of `experiment` (creating them if the
-    /// loops have not yet). Cleans up dead nodes of earlier runs first.
-    pub fn create(experiment: &str, node_name: &str) -> Result<Self, IpcError> {
-        let names = ServiceNames::for_experiment(experiment)?;
+    /// Subscribe to the log services of run `run` of `experiment`
+    /// (creating them if the loops have not yet). Cleans up dead nodes of
+    /// earlier runs first.
+    pub fn create(experiment: &str, run: &RunIdentity, node_name: &str) -> Result<Self, IpcError> {
+        let names = ServiceNames::for_run(experiment, run.id)?;
         let node = log_node(node_name)?;
         let _ = node.try_cleanup_dead_nodes();
         let plant_service =
@@ -1022,18 +1085,24 @@ impl TelemetrySubscriber {
         // live monitor) only reads.
         let estimates = super::estimate::EstimateSubscriber::create(&node, &names)?;
         let ack_service = open_or_create_blackboard(&node, &names.log_ack, LogAck::default())?;
+        let first_ack = LogAck {
+            nonce: run.nonce.0,
+            ..LogAck::default()
+        };
         let ack_entry = match ack_service.writer_builder().create() {
             Ok(w) => {
                 let e = w
                     .entry::<LogAck>(&ENTRY)
                     .map_err(|e| IpcError::setup(format!("entry of {}", names.log_ack), e))?;
-                e.update_with_copy(LogAck::default());
+                e.update_with_copy(first_ack);
                 Some((e, w, ack_service))
             }
             Err(_) => None,
         };
         Ok(Self {
-            ack: core::cell::Cell::new(LogAck::default()),
+            nonce: run.nonce,
+            foreign: core::cell::Cell::new(ForeignTelemetry::default()),
+            ack: core::cell::Cell::new(first_ack),
             ack_entry,
             _node: node,
             plant_service,
@@ -1052,6 +1121,11 @@ impl TelemetrySubscriber {
         cleanup_dead_nodes(&self._node)
     }
 
+    /// What was refused so far (see [`ForeignTelemetry`]).
+    pub fn foreign(&self) -> ForeignTelemetry {
+        self.foreign.get()
+    }
+
     /// Publishers currently attached (plant log, controller log).
     pub fn publishers(&self) -> (usize, usize) {
         (
@@ -1067,19 +1141,35 @@ impl TelemetrySubscriber {
     /// The acknowledgement is published after `f` has seen the items.
     pub fn drain(&self, mut f: impl FnMut(Received<'_>)) -> Result<usize, IpcError> {
         let mut ack = self.ack.get();
-        let mut n = drain_batches::<PlantRecord>(&self.plant, &mut ack, |b| f(Received::Plant(b)))?;
-        n += drain_batches::<ControllerRecord>(&self.controller, &mut ack, |b| {
-            f(Received::Controller(b))
-        })?;
+        let mut n =
+            drain_batches::<PlantRecord>(&self.plant, self.nonce, &self.foreign, &mut ack, |b| {
+                f(Received::Plant(b))
+            })?;
+        n += drain_batches::<ControllerRecord>(
+            &self.controller,
+            self.nonce,
+            &self.foreign,
+            &mut ack,
+            |b| f(Received::Controller(b)),
+        )?;
         while let Some(s) = self
             .reports
             .receive()
             .map_err(|e| IpcError::setup("receiving reports", e))?
         {
             let m = s.payload();
-            f(Received::Report(m));
-            if let Some(src) = m.source() {
-                ack.add(src, m.epoch, 0, 1);
+            // Only this run's loops report; anything else is counted,
+            // never taken (a forged summary must not end the log).
+            match m.source() {
+                Some(src) if Nonce(m.nonce) == self.nonce => {
+                    f(Received::Report(m));
+                    ack.add(src, m.epoch, 0, 1);
+                }
+                _ => {
+                    let mut x = self.foreign.get();
+                    x.reports += 1;
+                    self.foreign.set(x);
+                }
             }
             n += 1;
         }
@@ -1101,7 +1191,13 @@ impl TelemetrySubscriber {
         f: impl FnMut(&super::estimate::EstimateBatch),
     ) -> Result<usize, IpcError> {
         let mut ack = self.ack.get();
-        let n = drain_batches::<super::estimate::EstimateRecord>(&self.estimates.sub, &mut ack, f)?;
+        let n = drain_batches::<super::estimate::EstimateRecord>(
+            &self.estimates.sub,
+            self.nonce,
+            &self.foreign,
+            &mut ack,
+            f,
+        )?;
         if n > 0 {
             self.ack.set(ack);
             if let Some((e, _, _)) = &self.ack_entry {
@@ -1112,10 +1208,13 @@ impl TelemetrySubscriber {
     }
 }
 
-/// Hand every waiting batch on `sub` to `f` and count its records in
-/// `ack`; returns how many batches there were.
+/// Hand every waiting batch on `sub` that carries `nonce` and a plausible
+/// record count to `f` and count its records in `ack`; count the others
+/// in `foreign`. Returns how many batches there were (both kinds).
 pub(super) fn drain_batches<R: LogRecord>(
     sub: &Subscriber<Svc, R::Batch, ()>,
+    nonce: Nonce,
+    foreign: &core::cell::Cell<ForeignTelemetry>,
     ack: &mut LogAck,
     mut f: impl FnMut(&R::Batch),
 ) -> Result<usize, IpcError> {
@@ -1125,9 +1224,15 @@ pub(super) fn drain_batches<R: LogRecord>(
         .map_err(|e| IpcError::setup(format!("receiving {} telemetry", R::SOURCE.name()), e))?
     {
         let b = s.payload();
+        n += 1;
+        if R::nonce(b) != nonce || R::claimed_count(b) > BATCH {
+            let mut x = foreign.get();
+            x.batches += 1;
+            foreign.set(x);
+            continue;
+        }
         f(b);
         LogAck::count(R::ack_slot(ack), R::epoch(b), R::records(b).len() as u64, 0);
-        n += 1;
     }
     Ok(n)
 }
@@ -1180,11 +1285,12 @@ mod tests {
     #[test]
     fn every_record_and_report_reaches_a_draining_recorder_and_is_acknowledged() {
         let exp = name("finish");
+        let run = RunIdentity::random();
         let (tx, rx) = mpsc::channel();
         let e2 = exp.clone();
         // The recorder's side, draining in its own thread (ports are !Send).
         let recorder = std::thread::spawn(move || {
-            let sub = TelemetrySubscriber::create(&e2, "recorder").unwrap();
+            let sub = TelemetrySubscriber::create(&e2, &run, "recorder").unwrap();
             tx.send(()).unwrap();
             let (mut seqs, mut reports) = (Vec::new(), 0);
             let t0 = Instant::now();
@@ -1208,6 +1314,7 @@ mod tests {
         });
         rx.recv().unwrap();
         let mut opts = TelemetryOptions::new(&exp);
+        opts.run = Some(run);
         opts.wait_for_subscriber = Some(Duration::from_secs(5));
         let mut pipe = TelemetryPipe::<PlantRecord>::spawn(&opts).unwrap();
         for k in 0..150u64 {
@@ -1244,6 +1351,7 @@ mod tests {
     fn a_full_ring_drops_and_counts_in_drop_mode() {
         let exp = name("drop");
         let mut opts = TelemetryOptions::new(&exp);
+        opts.run = Some(RunIdentity::random());
         opts.ring_capacity = BATCH;
         let mut pipe = TelemetryPipe::<ControllerRecord>::spawn(&opts).unwrap();
         let mut dropped = 0;

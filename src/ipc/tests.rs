@@ -16,8 +16,17 @@ fn experiment(tag: &str) -> String {
     format!("t{}-{}", std::process::id(), tag)
 }
 
+/// The run id of the tests' runs of `exp` (one run per experiment).
+fn run_of(exp: &str) -> RunId {
+    RunId(experiment_hash(exp))
+}
+
 fn endpoint(exp: &str, node: &str) -> Endpoint {
-    Endpoint::builder(exp).node_name(node).create().unwrap()
+    Endpoint::builder(exp)
+        .run(run_of(exp))
+        .node_name(node)
+        .create()
+        .unwrap()
 }
 
 fn state(seq: u64) -> StateMsg {
@@ -43,15 +52,109 @@ fn experiment_name_validation() {
     }
     assert!(validate_experiment_name(&"a".repeat(65)).is_err());
     assert!(Endpoint::builder("no/slash").create().is_err());
+    assert!(
+        Endpoint::builder("no/slash")
+            .run(RunId(1))
+            .create()
+            .is_err()
+    );
 }
 
 #[test]
 fn service_names() {
-    let n = ServiceNames::for_experiment("exp1").unwrap();
-    assert_eq!(n.state, format!("{SERVICE_PREFIX}/exp1/state"));
-    assert_eq!(n.command, "torqueloop/exp1/command");
-    assert_eq!(n.state_event, "torqueloop/exp1/state_event");
-    assert_eq!(n.command_event, "torqueloop/exp1/command_event");
+    let n = ServiceNames::for_run("exp1", RunId(0xab)).unwrap();
+    let run = "00000000000000ab";
+    assert_eq!(n.state, format!("{SERVICE_PREFIX}/exp1/{run}/state"));
+    assert_eq!(n.command, format!("torqueloop/exp1/{run}/command"));
+    assert_eq!(n.state_event, format!("torqueloop/exp1/{run}/state_event"));
+    assert_eq!(
+        n.command_event,
+        format!("torqueloop/exp1/{run}/command_event")
+    );
+    assert_eq!(n.log_plant, format!("torqueloop/exp1/{run}/log/plant"));
+    assert_eq!(n.log_ack, format!("torqueloop/exp1/{run}/log/ack"));
+    assert_eq!(
+        super::names::legacy_state_name("exp1").unwrap(),
+        "torqueloop/exp1/state"
+    );
+}
+
+#[test]
+fn two_runs_of_one_experiment_do_not_meet() {
+    let exp = experiment("tworuns");
+    let (a, b) = (RunId(1), RunId(2));
+    let ep = |run, node| {
+        Endpoint::builder(&exp)
+            .run(run)
+            .node_name(node)
+            .create()
+            .unwrap()
+    };
+    let plant_a = ep(a, "plant-a");
+    let plant_b = ep(b, "plant-b");
+    // Both plants get the one writer of their own run's state.
+    let pa = plant_a.state_publisher().unwrap();
+    let pb = plant_b.state_publisher().unwrap();
+    let ctrl_a = ep(a, "ctrl-a");
+    let sa = ctrl_a.state_subscriber().unwrap();
+    pb.publish(&state(7)).unwrap();
+    assert_eq!(sa.try_latest(), None, "run a sees nothing of run b");
+    pa.publish(&state(3)).unwrap();
+    assert_eq!(sa.try_latest().map(|s| s.seq), Some(3));
+    assert_eq!(super::run::runs_of(&exp).unwrap(), [a, b]);
+    // By experiment name alone: refused, naming both runs.
+    let e = Endpoint::builder(&exp).create().unwrap_err();
+    assert!(matches!(e, IpcError::SeveralRuns { .. }), "{e}");
+    assert!(e.is_bad_input());
+    let text = e.to_string();
+    assert!(
+        text.contains(&a.to_string()) && text.contains(&b.to_string()),
+        "{text}"
+    );
+    drop((pb, plant_b));
+    // One run left: attaching by name finds it.
+    let by_name = Endpoint::builder(&exp).node_name("probe").create().unwrap();
+    assert_eq!(by_name.run(), a);
+}
+
+#[test]
+fn attaching_by_name_to_no_run_is_refused() {
+    let e = Endpoint::builder(&experiment("norun"))
+        .create()
+        .unwrap_err();
+    assert!(matches!(e, IpcError::NoRun { .. }), "{e}");
+    assert!(e.is_bad_input());
+}
+
+#[test]
+fn a_protocol_2_client_finds_the_legacy_announcement_with_version_3() {
+    // What a version-2 client does: open the state blackboard at
+    // torqueloop/<exp>/state (the same slot type) and read its entry.
+    use super::ports::slot::StateSlot;
+    use iceoryx2::prelude::PortFactory as _;
+    let exp = experiment("legacy");
+    let plant = endpoint(&exp, "plant");
+    let _p = plant.state_publisher().unwrap();
+    let node = super::endpoint::node_without_cleanup(
+        &iceoryx2::node::node_name::NodeName::new("old-client").unwrap(),
+        "old client",
+    )
+    .unwrap();
+    let name = super::names::service_name(&format!("{SERVICE_PREFIX}/{exp}/state")).unwrap();
+    let svc = node
+        .service_builder(&name)
+        .blackboard_opener::<u32>()
+        .open()
+        .expect("the legacy announcement exists");
+    let reader = svc.reader_builder().create().unwrap();
+    let slot: StateSlot = *reader.entry::<StateSlot>(&0).unwrap().get();
+    let msg = <StateMsg as super::ports::slot::Sealed>::msg(&slot);
+    let g = <StateMsg as super::ports::slot::Sealed>::generation(&slot);
+    assert!(g.count > 0, "a late joiner of version 2 takes it as new");
+    assert_eq!(msg.protocol_version, PROTOCOL_VERSION);
+    assert_eq!(PROTOCOL_VERSION, 3);
+    assert_eq!(msg.experiment_hash, experiment_hash(&exp));
+    assert_eq!(svc.dynamic_config().number_of_writers(), 0);
 }
 
 /// Plant and controller in two threads (each with its own node, like two
@@ -307,7 +410,11 @@ fn restarted_writer_is_seen_as_new() {
 #[test]
 fn endpoint_without_events_degrades_to_spinning() {
     let exp = experiment("noevents");
-    let ep = Endpoint::builder(&exp).events(false).create().unwrap();
+    let ep = Endpoint::builder(&exp)
+        .run(run_of(&exp))
+        .events(false)
+        .create()
+        .unwrap();
     let publisher = ep.state_publisher().unwrap();
     let subscriber = ep.state_subscriber().unwrap();
     assert!(!subscriber.has_events());
@@ -335,7 +442,7 @@ fn monitor_sees_the_peer_come_and_leave() {
     let ep = endpoint(&exp, "controller");
     let token = ep.stop_token();
     let monitor = PeerMonitor::spawn(
-        &exp,
+        ep.names(),
         Peer::Plant,
         std::time::Duration::from_millis(1),
         Some(token.clone()),
@@ -371,7 +478,7 @@ fn existing_services_lists_what_an_experiment_holds() {
         let names = existing_services(&exp).unwrap();
         for s in ["state", "command", "state_event", "command_event"] {
             assert!(
-                names.contains(&format!("{SERVICE_PREFIX}/{exp}/{s}")),
+                names.contains(&format!("{SERVICE_PREFIX}/{exp}/{}/{s}", run_of(&exp))),
                 "{s} in {names:?}"
             );
         }

@@ -274,7 +274,9 @@ fn set_up<P>(
     gate: &StartGate,
     ports: impl FnOnce(&Endpoint) -> Result<P, IpcError>,
 ) -> Result<(Endpoint, P, RtReport), PingPongError> {
+    // Both sides in this process: one run, named after the experiment.
     let endpoint = Endpoint::builder(experiment)
+        .run(crate::ipc::RunId(crate::ipc::experiment_hash(experiment)))
         .node_name(&format!("jitter-{side}"))
         .events(true)
         .create()

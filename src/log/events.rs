@@ -41,11 +41,15 @@ pub enum EventKind {
     BadReport,
     /// `unknown_report`: a report of a kind this recorder does not know.
     UnknownReport,
+    /// `foreign_telemetry`: batches or reports on the run's log services
+    /// that the recorder refused (not the run's nonce, or implausible):
+    /// another process publishes there. The detail has the counts.
+    ForeignTelemetry,
 }
 
 impl EventKind {
     /// Every kind, in the order of the list above.
-    pub const ALL: [EventKind; 11] = [
+    pub const ALL: [EventKind; 12] = [
         EventKind::Start,
         EventKind::End,
         EventKind::Drop,
@@ -57,6 +61,7 @@ impl EventKind {
         EventKind::Incomplete,
         EventKind::BadReport,
         EventKind::UnknownReport,
+        EventKind::ForeignTelemetry,
     ];
 
     /// The name written into the log.
@@ -73,6 +78,7 @@ impl EventKind {
             EventKind::Incomplete => "incomplete",
             EventKind::BadReport => "bad_report",
             EventKind::UnknownReport => "unknown_report",
+            EventKind::ForeignTelemetry => "foreign_telemetry",
         }
     }
 
@@ -111,6 +117,7 @@ mod tests {
                 "incomplete",
                 "bad_report",
                 "unknown_report",
+                "foreign_telemetry",
             ]
         );
     }

@@ -22,7 +22,8 @@ use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use crate::config::ClockMode;
-use crate::ipc::{install_termination_handler, termination_requested};
+use crate::ipc::run::NONCE_ENV;
+use crate::ipc::{RunIdentity, install_termination_handler, termination_requested};
 
 /// After the plant has gone, how long `run` lets the controller and the
 /// recorder notice it by themselves (the controller exits 4, the recorder
@@ -97,6 +98,10 @@ pub struct Launch {
     pub clock: ClockMode,
     /// The exit code with which a child refuses the configuration.
     pub refusal_exit_code: i32,
+    /// The run's identity: its id goes to every child as `--run-id`, its
+    /// nonce in the environment ([`NONCE_ENV`]: argv is world-readable in
+    /// `/proc`, the environment is not).
+    pub run: Option<RunIdentity>,
 }
 
 impl Launch {
@@ -114,6 +119,10 @@ impl Launch {
             self.experiment.clone().into(),
         ];
         a.extend(overrides.iter().map(OsString::from));
+        if let Some(r) = &self.run {
+            a.push("--run-id".into());
+            a.push(r.id.to_string().into());
+        }
         if let Some(d) = &self.json_dir {
             a.push("--summary-json".into());
             a.push(d.join(format!("{role}.json")).into());
@@ -215,11 +224,14 @@ pub enum LaunchError {
     Wait(#[source] std::io::Error),
 }
 
-fn spawn(role: Role, args: &[OsString]) -> Result<Child, LaunchError> {
+fn spawn(role: Role, args: &[OsString], run: Option<&RunIdentity>) -> Result<Child, LaunchError> {
     let exe = std::env::current_exe().map_err(LaunchError::Exe)?;
-    Command::new(exe)
-        .args(args)
-        .spawn()
+    let mut c = Command::new(exe);
+    c.args(args);
+    if let Some(r) = run {
+        c.env(NONCE_ENV, r.nonce.to_hex());
+    }
+    c.spawn()
         .map_err(|source| LaunchError::Spawn { role, source })
 }
 
@@ -243,7 +255,7 @@ pub fn launch(
         let Some(args) = launch.child_args(role) else {
             continue;
         };
-        match spawn(role, &args) {
+        match spawn(role, &args, launch.run.as_ref()) {
             Ok(c) => children.push((role, c)),
             Err(e) => {
                 for (_, c) in children.iter_mut() {
@@ -331,6 +343,7 @@ mod tests {
             external_controller: None,
             clock: ClockMode::Realtime,
             refusal_exit_code: 2,
+            run: None,
         }
     }
 
@@ -384,6 +397,23 @@ mod tests {
             join(bare.child_args(Role::Controller).unwrap()),
             "controller --config exp.toml --duration 2"
         );
+    }
+
+    #[test]
+    fn every_child_gets_the_run_id_on_its_command_line_but_not_the_nonce() {
+        let run = RunIdentity::random();
+        let l = Launch {
+            run: Some(run),
+            ..plan()
+        };
+        for role in Role::ALL {
+            let a = join(l.child_args(role).unwrap());
+            assert!(a.contains(&format!(" --run-id {} ", run.id)), "{role}: {a}");
+            assert!(
+                !a.contains(&run.nonce.to_hex()),
+                "{role}: the nonce is not in argv"
+            );
+        }
     }
 
     #[test]

@@ -314,6 +314,22 @@ pub fn parse_addr(s: &str) -> Result<SocketAddr, LiveError> {
     s.parse().map_err(|_| LiveError::Address { addr: s.into() })
 }
 
+/// The warning for a live view on `addr` that is not a loopback address,
+/// `None` on loopback: the Foxglove WebSocket protocol has no
+/// authentication, so everyone who reaches the address sees the whole run
+/// (docs/SECURITY.md).
+pub fn exposure_warning(addr: &SocketAddr) -> Option<String> {
+    (!addr.ip().is_loopback()).then(|| {
+        format!(
+            "WARNING: the live view on {addr} is not a loopback address: anyone who can reach it \
+             over the network can connect without a password (the Foxglove WebSocket protocol \
+             has no authentication) and sees every channel of the run live: joint states, \
+             commands, torques, contact forces, events and the robot description (URDF). \
+             Use 127.0.0.1 and an SSH tunnel, or a firewall (docs/SECURITY.md)"
+        )
+    })
+}
+
 fn channel(
     ctx: &Arc<Context>,
     topic: &str,
@@ -537,6 +553,24 @@ mod tests {
         );
         let e = parse_addr("localhost").unwrap_err().to_string();
         assert!(e.contains("HOST:PORT"), "{e}");
+    }
+
+    #[test]
+    fn only_a_non_loopback_live_view_is_warned_about() {
+        for quiet in ["127.0.0.1:8765", "[::1]:8765", "127.0.0.2:1"] {
+            assert_eq!(
+                exposure_warning(&parse_addr(quiet).unwrap()),
+                None,
+                "{quiet}"
+            );
+        }
+        for open in ["0.0.0.0:8765", "[::]:8765", "192.168.1.5:9000"] {
+            let w = exposure_warning(&parse_addr(open).unwrap()).expect(open);
+            assert!(
+                w.contains("no authentication") && w.contains("SECURITY.md"),
+                "{w}"
+            );
+        }
     }
 
     #[test]

@@ -32,8 +32,8 @@ use crate::ipc::telemetry::{
 };
 use crate::ipc::{
     CommandMsg, CommandPublisher, CommandSubscriber, Endpoint, Handshake, IpcError,
-    PROTOCOL_VERSION, Peer, PeerMonitor, Refusal, StateMsg, StatePublisher, StateSubscriber,
-    WaitOutcome,
+    PROTOCOL_VERSION, Peer, PeerMonitor, Refusal, RunId, RunIdentity, StateMsg, StatePublisher,
+    StateSubscriber, WaitOutcome,
 };
 use crate::rt::hist::{self, LatencyHistogram, LatencyStats};
 use crate::rt::{self, RtError, RtReport, RtSettings, WaitStrategy, now_ns};
@@ -128,6 +128,11 @@ impl ProcessError {
 
     /// The two sides run different configurations (exit code 2).
     pub fn is_config_mismatch(&self) -> bool {
+        if let ProcessError::Ipc(e) = self
+            && e.is_bad_input()
+        {
+            return true;
+        }
         matches!(
             self,
             ProcessError::HandshakeMismatch { .. }
@@ -207,6 +212,10 @@ pub struct LoopOptions {
     /// How long the plant waits for a controller to attach (default
     /// [`STARTUP_TIMEOUT_NS`]).
     pub attach_timeout: Option<Duration>,
+    /// The run (`run --run-id` and the nonce it hands down). `None`: the
+    /// plant draws a fresh one; a controller attaches to *the* run of the
+    /// experiment ([`crate::ipc::run::join_run`]).
+    pub run: Option<RunIdentity>,
 }
 
 /// The plant's per-tick measurements: preallocated histograms and the
@@ -444,6 +453,7 @@ fn telemetry<R: crate::ipc::telemetry::LogRecord>(
 /// The telemetry settings of a loop of `exp`.
 fn telemetry_options(exp: &Experiment, opts: &LoopOptions) -> TelemetryOptions {
     let mut t = TelemetryOptions::new(&exp.name);
+    t.run = opts.run;
     t.wait_for_subscriber = opts.wait_for_recorder;
     // Lockstep has no deadline: wait for the recorder rather than drop.
     t.overflow = match exp.clock {
@@ -612,6 +622,9 @@ pub struct PlantLoop {
     last_refusal: Option<Refusal>,
     /// How long [`handshake`](Self::handshake) waits for a controller.
     attach_timeout_ns: u64,
+    run: RunIdentity,
+    /// The run file (PID and nonce, for processes that join by hand).
+    _run_file: crate::ipc::run::RunFile,
     _endpoint: Endpoint,
 }
 
@@ -621,19 +634,26 @@ impl PlantLoop {
     /// so apply the real-time settings after this (they inherit neither
     /// SCHED_FIFO nor the pinning). Not real-time safe.
     pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
+        let run = opts.run.unwrap_or_else(RunIdentity::random);
         let endpoint = Endpoint::builder(&exp.name)
+            .run(run.id)
             .node_name("plant")
             .events(true)
             .create()?;
         let (states, commands) = endpoint.plant_ports()?;
+        let run_file = crate::ipc::run::RunFile::create(&exp.name, &run)?;
         let core = PlantCore::new(&PlantSetup::of(exp), 0.0);
         let monitor = PeerMonitor::spawn(
-            &exp.name,
+            endpoint.names(),
             Peer::Controller,
             plant_monitor_interval(exp),
             None,
         )?;
-        let ins = PlantInstruments::new(Some(telemetry::<PlantRecord>(exp, opts)?));
+        let opts = LoopOptions {
+            run: Some(run),
+            ..opts.clone()
+        };
+        let ins = PlantInstruments::new(Some(telemetry::<PlantRecord>(exp, &opts)?));
         let deaths = monitor.deaths();
         Ok(Self {
             core,
@@ -657,8 +677,15 @@ impl PlantLoop {
             attach_timeout_ns: opts
                 .attach_timeout
                 .map_or(STARTUP_TIMEOUT_NS, |d| d.as_nanos() as u64),
+            run,
+            _run_file: run_file,
             _endpoint: endpoint,
         })
+    }
+
+    /// The run this plant is the clock master of.
+    pub fn run(&self) -> RunIdentity {
+        self.run
     }
 
     /// `cmd` unless the plant refuses it ([`Refusal`]), which is counted.
@@ -996,6 +1023,9 @@ pub enum Expect {
 pub struct LinkSetup {
     /// The experiment (its services) to attach to.
     pub experiment: String,
+    /// Its run; `None`: *the* run of the experiment, waited for up to
+    /// `attach_timeout_ns` ([`crate::ipc::run::join_run`]).
+    pub run: Option<RunId>,
     /// The iceoryx2 node name (`"controller"` for the built-in one).
     pub node_name: String,
     pub expect: Expect,
@@ -1017,6 +1047,7 @@ impl LinkSetup {
     pub fn of(exp: &Experiment, opts: &LoopOptions) -> Self {
         Self {
             experiment: exp.name.clone(),
+            run: opts.run.map(|r| r.id),
             node_name: "controller".into(),
             expect: Expect::Experiment {
                 handshake: handshake_of(exp),
@@ -1088,6 +1119,7 @@ pub struct ControllerLink {
     failure: Option<ProcessError>,
     /// The last command sent (the stop request repeats it with STOP).
     last_cmd: CommandMsg,
+    run: RunIdentity,
     _endpoint: Endpoint,
 }
 
@@ -1101,20 +1133,37 @@ impl ControllerLink {
     /// the monitor of the plant, the telemetry pipe. Helper threads start
     /// here: apply the real-time settings after this. Not real-time safe.
     pub fn new(setup: LinkSetup) -> Result<Self, ProcessError> {
+        let handed_down = setup.telemetry.as_ref().and_then(|t| t.run);
+        let run = match handed_down {
+            Some(r) if setup.run.is_none_or(|id| id == r.id) => r,
+            _ => crate::ipc::run::join_run(
+                &setup.experiment,
+                setup.run,
+                Duration::from_nanos(setup.attach_timeout_ns),
+            )
+            .map_err(|e| match e {
+                IpcError::NoRun { experiment } => ProcessError::NoPlant { experiment },
+                e => e.into(),
+            })?,
+        };
         let endpoint = Endpoint::builder(&setup.experiment)
+            .run(run.id)
             .node_name(&setup.node_name)
             .events(true)
             .create()?;
         let (states, commands) = endpoint.controller_ports()?;
         let period_ns = setup.period_ns.unwrap_or(1_000_000);
         let monitor = PeerMonitor::spawn(
-            &setup.experiment,
+            endpoint.names(),
             Peer::Plant,
             monitor_interval_of(period_ns),
             Some(endpoint.stop_token()),
         )?;
         let pipe = match &setup.telemetry {
-            Some(t) => Some(TelemetryPipe::spawn(t)?),
+            Some(t) => Some(TelemetryPipe::spawn(&TelemetryOptions {
+                run: Some(run),
+                ..t.clone()
+            })?),
             None => None,
         };
         let expected = match &setup.expect {
@@ -1144,8 +1193,14 @@ impl ControllerLink {
                 protocol_version: PROTOCOL_VERSION,
                 ..CommandMsg::zeroed()
             },
+            run,
             _endpoint: endpoint,
         })
+    }
+
+    /// The run attached to (its id and nonce).
+    pub fn run(&self) -> RunIdentity {
+        self.run
     }
 
     /// How this controller waits for states.
@@ -1406,7 +1461,15 @@ impl ControllerLoop {
         let core = ControllerCore::of(exp)?;
         let link = ControllerLink::new(LinkSetup::of(exp, opts))?;
         let estimates = match core.parameter_estimate() {
-            Some(_) => Some(super::estimates::EstimateSource::new(telemetry(exp, opts)?)),
+            Some(_) => {
+                let opts = LoopOptions {
+                    run: Some(link.run()),
+                    ..opts.clone()
+                };
+                Some(super::estimates::EstimateSource::new(telemetry(
+                    exp, &opts,
+                )?))
+            }
             None => None,
         };
         Ok(Self {

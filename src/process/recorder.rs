@@ -31,8 +31,8 @@ use crate::config::{BuildError, Experiment};
 use crate::dynamics::{self, Data};
 use crate::ipc::estimate::EstimateRecord;
 use crate::ipc::telemetry::{
-    ControllerRecord, LogRecord, NO_COMMAND, PlantRecord, Received, ReportMsg, TelemetrySubscriber,
-    report_kind,
+    ControllerRecord, ForeignTelemetry, LogRecord, NO_COMMAND, PlantRecord, Received, ReportMsg,
+    TelemetrySubscriber, report_kind,
 };
 use crate::ipc::{IpcError, Peer, state_flags};
 use crate::log::events::EventKind;
@@ -124,6 +124,9 @@ pub struct RecorderStats {
     /// Commands whose state never reached the recorder: no
     /// `/controller/tracking_error` for them (`log::tracking`).
     pub tracking_unmatched: u64,
+    /// Batches and reports refused: not this run's nonce, or implausible
+    /// (`foreign_telemetry` events; docs/SECURITY.md).
+    pub foreign: ForeignTelemetry,
 }
 
 impl RecorderStats {
@@ -739,6 +742,30 @@ impl Recorder {
     }
 
     /// Write the recorder's own metadata and the summary; close the file.
+    /// Log what was refused since the last call (`foreign_telemetry`),
+    /// if anything was: `now` is the subscriber's running count.
+    pub fn foreign_telemetry(&mut self, now: ForeignTelemetry) -> Result<(), RecordError> {
+        let before = self.stats.foreign;
+        if now == before {
+            return Ok(());
+        }
+        self.stats.foreign = now;
+        self.event(
+            self.last_tick,
+            "recorder",
+            EventKind::ForeignTelemetry,
+            format!(
+                "refused {} batches and {} reports on this run's log services \
+                 ({} and {} in all): not this run's nonce, or implausible — another process \
+                 publishes there",
+                now.batches - before.batches,
+                now.reports - before.reports,
+                now.batches,
+                now.reports
+            ),
+        )
+    }
+
     pub fn finish(mut self) -> Result<RecorderStats, RecordError> {
         self.stats.plant = self.plant_seq.stats;
         self.stats.controller = self.controller_seq.stats;
@@ -843,7 +870,20 @@ pub struct RecorderOptions {
     pub live: Option<std::net::SocketAddr>,
     /// Join an experiment that is already running (from its next tick).
     pub attach: bool,
+    /// The run to record (`--run-id`); `None`: *the* run of the
+    /// experiment, waited for up to [`JOIN_WAIT`]. Its nonce comes from
+    /// the environment (`run`) or the plant's run file
+    /// ([`crate::ipc::run::join_run`]).
+    pub run: Option<crate::ipc::RunId>,
 }
+
+/// At most one `foreign_telemetry` event per this interval (a flood of
+/// forged batches must not flood the log).
+const FOREIGN_EVENT_EVERY: Duration = Duration::from_millis(500);
+
+/// How long a recorder started without `--run-id` waits for the run of its
+/// experiment to appear.
+pub const JOIN_WAIT: Duration = Duration::from_secs(30);
 
 /// [`run_recorder`] with a live view and/or joining a running experiment;
 /// `ready` is called once the subscribers (and the live view) exist.
@@ -853,7 +893,8 @@ pub fn run_recorder_with(
     opts: &RecorderOptions,
     ready: impl FnOnce(),
 ) -> Result<RecorderStats, RecordError> {
-    let sub = TelemetrySubscriber::create(&exp.name, "recorder")?;
+    let run = crate::ipc::run::join_run(&exp.name, opts.run, JOIN_WAIT)?;
+    let sub = TelemetrySubscriber::create(&exp.name, &run, "recorder")?;
     crate::ipc::install_termination_handler()
         .map_err(|e| IpcError::setup("installing the SIGINT/SIGTERM handler", e))?;
     let mut rec = Recorder::create(exp, out)?;
@@ -888,6 +929,7 @@ pub fn run_recorder_with(
     let mut final_at: Option<Instant> = None;
     let mut stop_by: Option<Instant> = None;
     let mut error: Option<RecordError> = None;
+    let mut last_foreign = Instant::now();
     loop {
         let n = sub.drain(|item| {
             if error.is_some() {
@@ -925,6 +967,10 @@ pub fn run_recorder_with(
         })?;
         if let Some(e) = error {
             return Err(e);
+        }
+        if last_foreign.elapsed() >= FOREIGN_EVENT_EVERY {
+            rec.foreign_telemetry(sub.foreign())?;
+            last_foreign = Instant::now();
         }
         rec.tick()?;
         let (plant_pubs, controller_pubs) = sub.publishers();
@@ -971,6 +1017,7 @@ pub fn run_recorder_with(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    rec.foreign_telemetry(sub.foreign())?;
     // The counts so far go into the log's metadata, the final ones to the
     // caller.
     rec.stats.live = view.as_ref().map(super::live::LiveView::stats);
