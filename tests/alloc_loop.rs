@@ -66,8 +66,12 @@ fn ticks_allocate(file: &str, tag: &str, strategy: WaitStrategy) -> u64 {
 fn ticks_allocate_in(exp: Experiment, strategy: WaitStrategy, warmup: u64) -> u64 {
     assert!(exp.ticks > 500, "{}: {} ticks", exp.name, exp.ticks);
     // A subscriber on the log services, as the recorder has.
-    let recorder = TelemetrySubscriber::create(&exp.name, "recorder").expect("recorder");
-    let opts = LoopOptions::default();
+    let run = torqueloop::ipc::RunIdentity::random();
+    let recorder = TelemetrySubscriber::create(&exp.name, &run, "recorder").expect("recorder");
+    let opts = LoopOptions {
+        run: Some(run),
+        ..LoopOptions::default()
+    };
     let mut plant = PlantLoop::new(&exp, &opts).expect("plant loop");
     let mut ctrl = ControllerLoop::new(&exp, &opts).expect("controller loop");
     ctrl.set_strategy(strategy);

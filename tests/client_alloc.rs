@@ -40,8 +40,13 @@ fn client_ticks_allocate(tag: &str, by_name: bool) -> u64 {
     let dir = common::scratch_dir(&format!("client-alloc-{tag}"));
     let (cfg, name) = common::experiment_copy(&dir, "planar2r_pd_gravity.toml", tag, "");
     let exp = Experiment::load(&cfg, &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
-    let recorder = TelemetrySubscriber::create(&exp.name, "recorder").expect("recorder");
-    let mut plant = PlantLoop::new(&exp, &LoopOptions::default()).expect("plant loop");
+    let run = torqueloop::ipc::RunIdentity::random();
+    let recorder = TelemetrySubscriber::create(&exp.name, &run, "recorder").expect("recorder");
+    let opts = LoopOptions {
+        run: Some(run),
+        ..LoopOptions::default()
+    };
+    let mut plant = PlantLoop::new(&exp, &opts).expect("plant loop");
     let opts = if by_name {
         ClientOptions::name(&name).dof(2)
     } else {

@@ -451,9 +451,11 @@ fn a_second_client_is_refused_and_a_killed_one_is_replaced() {
         "the second client",
     );
     assert_ne!(o.status.code(), Some(0), "{}", text(&o));
+    // The services are the run's: torqueloop/<exp>/<run>/command.
+    let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        String::from_utf8_lossy(&o.stderr)
-            .contains(&format!("torqueloop/{name}/command already has a writer")),
+        err.contains(&format!("torqueloop/{name}/"))
+            && err.contains("/command already has a writer"),
         "{}",
         text(&o)
     );

@@ -174,18 +174,23 @@ fn ipc_ping_pong_short_run() {
     set_log_level(LogLevel::Error);
     let exp = ipc["experiment"].as_str().expect("experiment name");
     assert!(exp.starts_with("jitter-"));
+    // The ping-pong's one run is named after its experiment; the services
+    // live in this user's iceoryx2 root (torqueloop::ipc::user).
+    let run = torqueloop::ipc::RunId(torqueloop::ipc::experiment_hash(exp));
+    let config = torqueloop::ipc::user::config().expect("this user's iceoryx2 config");
     for (svc, pattern) in [
         ("state", MessagingPattern::Blackboard),
         ("command", MessagingPattern::Blackboard),
         ("state_event", MessagingPattern::Event),
         ("command_event", MessagingPattern::Event),
     ] {
-        let name = ServiceName::new(&format!("torqueloop/{exp}/{svc}")).expect("service name");
-        let exists =
-            ipc::Service::does_exist(&name, iceoryx2::config::Config::global_config(), pattern)
-                .expect("query iceoryx2");
+        let name =
+            ServiceName::new(&format!("torqueloop/{exp}/{run}/{svc}")).expect("service name");
+        let exists = ipc::Service::does_exist(&name, config, pattern).expect("query iceoryx2");
         assert!(!exists, "service {name:?} left behind");
     }
+    let left = torqueloop::ipc::existing_services(exp).expect("list services");
+    assert!(left.is_empty(), "services left behind: {left:?}");
 }
 
 #[test]

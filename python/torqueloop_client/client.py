@@ -141,12 +141,20 @@ def _run_file(experiment: str, run: str) -> Path:
 
 
 def read_run_file(experiment: str, run: str) -> dict:
-    """The plant's run file: {"pid": int, "nonce": bytes(16)}."""
+    """The plant's run file: {"pid": int, "nonce": 32 hex digits}."""
     out = {}
     for line in _run_file(experiment, run).read_text().splitlines():
         k, _, v = line.partition(" ")
         out[k] = v.strip()
-    return {"pid": int(out["pid"]), "nonce": bytes.fromhex(out["nonce"])}
+    return {"pid": int(out["pid"]), "nonce": _nonce(out["nonce"])}
+
+
+def _nonce(text: str) -> str:
+    """A nonce as 32 hex digits (ValueError otherwise)."""
+    t = text.strip().lower()
+    if len(t) != 32 or int(t, 16) == 0:
+        raise ValueError("a nonce is 32 hex digits, not all zero")
+    return t
 
 
 def runs_of(experiment: str, config=None) -> list:
@@ -362,6 +370,9 @@ class Client:
         self._log_pub = self._open_log() if log else None
         self._batch = ControllerBatch()
         self._batch.epoch = _now_ns()
+        # The run's nonce (32 hex digits: the two u64 of the header).
+        self._batch.nonce[0] = int(self.nonce[:16], 16)
+        self._batch.nonce[1] = int(self.nonce[16:], 16)
         self._batch_addr = ctypes.addressof(self._batch)
         self._batch_view = memoryview(self._batch).cast("B")
         self._cmd_msg_addr = ctypes.addressof(self._cmd.msg)
@@ -410,7 +421,7 @@ class Client:
             if chosen is not None:
                 env = os.environ.get(NONCE_ENV)
                 if env:
-                    nonce = bytes.fromhex(env.strip())
+                    nonce = _nonce(env)
                 else:
                     try:
                         nonce = read_run_file(self.experiment, chosen)["nonce"]

@@ -7,7 +7,7 @@ compares the `type_name()`, the size and the alignment when a port attaches.
 
 import ctypes
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAX_DOF = 12
 COMMAND_SLOTS = 8
 
@@ -129,12 +129,14 @@ class ControllerRecord(ctypes.Structure):
 
 
 class ControllerBatch(ctypes.Structure):
-    """Up to LOG_BATCH records, as published on torqueloop/<exp>/log/controller."""
+    """Up to LOG_BATCH records, as published on torqueloop/<exp>/<run>/log/controller,
+    with the run's nonce (the recorder refuses a batch without it)."""
 
     _fields_ = [
         ("epoch", ctypes.c_uint64),
         ("count", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
+        ("nonce", ctypes.c_uint64 * 2),
         ("records", ControllerRecord * LOG_BATCH),
     ]
 
@@ -144,7 +146,7 @@ class ControllerBatch(ctypes.Structure):
 
 
 assert ctypes.sizeof(ControllerRecord) == 624
-assert ctypes.sizeof(ControllerBatch) == 16 + 624 * LOG_BATCH
+assert ctypes.sizeof(ControllerBatch) == 32 + 624 * LOG_BATCH
 
 # (type, size, alignment) as in docs/PROTOCOL.md.
 LAYOUTS = [

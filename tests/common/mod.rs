@@ -178,8 +178,18 @@ pub struct StateProbe {
 }
 
 impl StateProbe {
+    /// Attach to the one run of `experiment`, waiting (at most 20 s: a
+    /// guard against a hang) for its plant to create its services.
     pub fn attach(experiment: &str) -> Self {
+        let run = torqueloop::ipc::run::join_run(experiment, None, Duration::from_secs(20))
+            .unwrap_or_else(|e| panic!("{e}"));
+        Self::attach_run(experiment, run.id)
+    }
+
+    /// Attach to run `run` of `experiment`.
+    pub fn attach_run(experiment: &str, run: torqueloop::ipc::RunId) -> Self {
         let endpoint = Endpoint::builder(experiment)
+            .run(run)
             .node_name("probe")
             .events(false)
             .create()
