@@ -99,7 +99,11 @@ fn two_runs_of_one_experiment_run_side_by_side_each_with_its_own_log() {
     let _g = common::serial();
     let dir = common::scratch_dir("id-side");
     let (cfg, _) = common::experiment_copy(&dir, "planar2r_pd_gravity.toml", "side", "");
-    let (a, b, solo) = (dir.join("a.mcap"), dir.join("b.mcap"), dir.join("solo.mcap"));
+    let (a, b, solo) = (
+        dir.join("a.mcap"),
+        dir.join("b.mcap"),
+        dir.join("solo.mcap"),
+    );
     let ca = spawn(&mut run_cmd(&cfg, "5", &a));
     let cb = spawn(&mut run_cmd(&cfg, "5", &b));
     let (oa, ob) = (
@@ -113,7 +117,11 @@ fn two_runs_of_one_experiment_run_side_by_side_each_with_its_own_log() {
     // Two runs, two identities.
     let run_id = |o: &Output| {
         let out = String::from_utf8_lossy(&o.stdout).into_owned();
-        let line = out.lines().find(|l| l.starts_with("run: experiment")).unwrap().to_string();
+        let line = out
+            .lines()
+            .find(|l| l.starts_with("run: experiment"))
+            .unwrap()
+            .to_string();
         line.split_whitespace().nth(4).unwrap().to_string()
     };
     assert_ne!(run_id(&oa), run_id(&ob), "{}\n{}", text(&oa), text(&ob));
@@ -180,8 +188,14 @@ fn a_controller_by_name_with_several_runs_is_refused_with_exit_2_listing_them() 
     let (cfg, name) = common::experiment_copy(&dir, "planar2r_pd_gravity.toml", "several", "");
     let plant = || {
         let mut c = torqueloop();
-        c.args(["plant", "--config", cfg.to_str().unwrap(), "--clock", "lockstep"])
-            .args(["--duration", "0.5", "--attach-timeout", "30"]);
+        c.args([
+            "plant",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+        ])
+        .args(["--duration", "0.5", "--attach-timeout", "30"]);
         spawn(&mut c)
     };
     let (mut p1, mut p2) = (plant(), plant());
@@ -193,18 +207,33 @@ fn a_controller_by_name_with_several_runs_is_refused_with_exit_2_listing_them() 
         torqueloop::ipc::run::runs_of(&name).is_ok_and(|r| r.len() == 2)
     }));
     let o = torqueloop()
-        .args(["controller", "--config", cfg.to_str().unwrap(), "--clock", "lockstep"])
+        .args([
+            "controller",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     for (id, p) in [(&id1, &p1), (&id2, &p2)] {
-        assert!(err.contains(&format!("--run-id {id} (plant PID {})", p.id())), "{err}");
+        assert!(
+            err.contains(&format!("--run-id {id} (plant PID {})", p.id())),
+            "{err}"
+        );
     }
     // With --run-id it attaches to that run, which then completes.
     let mut c = torqueloop();
-    c.args(["controller", "--config", cfg.to_str().unwrap(), "--clock", "lockstep"])
-        .args(["--duration", "0.5", "--run-id", &id1]);
+    c.args([
+        "controller",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--clock",
+        "lockstep",
+    ])
+    .args(["--duration", "0.5", "--run-id", &id1]);
     let oc = c.output().unwrap();
     assert_eq!(oc.status.code(), Some(0), "{}", text(&oc));
     assert!(p1.wait().unwrap().success());
@@ -218,8 +247,12 @@ fn a_controller_by_name_with_several_runs_is_refused_with_exit_2_listing_them() 
 fn a_rogue_publisher_on_the_run_log_is_refused_counted_and_the_log_completes() {
     let _g = common::serial();
     let dir = common::scratch_dir("id-rogue");
-    let (cfg, name) =
-        common::experiment_copy(&dir, "planar2r_pd_gravity.toml", "rogue", common::NO_WATCHDOG);
+    let (cfg, name) = common::experiment_copy(
+        &dir,
+        "planar2r_pd_gravity.toml",
+        "rogue",
+        common::NO_WATCHDOG,
+    );
     let log = dir.join("rogue.mcap");
     // A 3 s realtime run: the rogue comes while it runs.
     let run = spawn(&mut run_clock(&cfg, "realtime", "3", &log));
@@ -247,7 +280,10 @@ fn a_rogue_publisher_on_the_run_log_is_refused_counted_and_the_log_completes() {
     assert_eq!(stats.records_undelivered, 0);
     let batches = stats.batches_sent;
     assert!(batches >= 8, "{stats:?}");
-    assert!(!stats.acknowledged, "the recorder acknowledges only its own run");
+    assert!(
+        !stats.acknowledged,
+        "the recorder acknowledges only its own run"
+    );
     let o = run.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);
@@ -285,8 +321,12 @@ fn root_in(dir: &Path, tag: &str) -> PathBuf {
 fn the_ipc_root_is_made_0700_and_the_shm_files_of_a_run_are_not_world_writable() {
     let _g = common::serial();
     let dir = common::scratch_dir("id-root");
-    let (cfg, _) =
-        common::experiment_copy(&dir, "planar2r_pd_gravity.toml", "root", common::NO_WATCHDOG);
+    let (cfg, _) = common::experiment_copy(
+        &dir,
+        "planar2r_pd_gravity.toml",
+        "root",
+        common::NO_WATCHDOG,
+    );
     let root = root_in(&dir, "fresh");
     let mut c = run_clock(&cfg, "realtime", "3", &dir.join("root.mcap"));
     c.env("TORQUELOOP_IPC_ROOT", &root);
