@@ -516,6 +516,12 @@ pub fn log_path(exp: &Experiment) -> PathBuf {
 /// cause chain: a full disk must say *No space left on device*, not only
 /// that the MCAP writer failed.
 fn recorder_error(e: recorder::RecordError) -> anyhow::Error {
+    // An unsafe iceoryx2 root, no or several runs: the user's to fix.
+    if let recorder::RecordError::Ipc(i) = &e
+        && i.is_bad_input()
+    {
+        return anyhow::Error::new(BadInput(e.into())).context("recorder");
+    }
     anyhow::Error::new(LoopFailure(e.into())).context("recorder")
 }
 

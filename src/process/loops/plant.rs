@@ -114,13 +114,14 @@ impl PlantLoop {
     /// SCHED_FIFO nor the pinning). Not real-time safe.
     pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
         let run = opts.run.unwrap_or_else(RunIdentity::random);
+        // The run file first: whoever sees the run's services can read it.
+        let run_file = crate::ipc::run::RunFile::create(&exp.name, &run)?;
         let endpoint = Endpoint::builder(&exp.name)
             .run(run.id)
             .node_name("plant")
             .events(true)
             .create()?;
         let (states, commands) = endpoint.plant_ports()?;
-        let run_file = crate::ipc::run::RunFile::create(&exp.name, &run)?;
         let core = PlantCore::new(&PlantSetup::of(exp), 0.0);
         let monitor = PeerMonitor::spawn(
             endpoint.names(),
