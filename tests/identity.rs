@@ -340,15 +340,20 @@ fn the_ipc_root_is_made_0700_and_the_shm_files_of_a_run_are_not_world_writable()
     let m = std::fs::symlink_metadata(&root).unwrap();
     assert!(m.is_dir());
     assert_eq!(m.mode() & 0o777, 0o700);
-    let shm: Vec<(String, u32)> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .filter_map(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            let mode = e.metadata().ok()?.permissions().mode();
-            n.starts_with(&prefix).then_some((n, mode & 0o777))
-        })
-        .collect();
+    let segments = || -> Vec<(String, u32)> {
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter_map(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                let mode = e.metadata().ok()?.permissions().mode();
+                n.starts_with(&prefix).then_some((n, mode & 0o777))
+            })
+            .collect()
+    };
+    // The run file comes before the services: wait for their segments.
+    common::wait_until(Duration::from_secs(20), || segments().len() > 1);
+    let shm = segments();
     assert!(
         shm.iter().any(|(n, _)| n.ends_with(".global_mgmt")),
         "{shm:?}"
