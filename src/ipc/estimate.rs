@@ -1,5 +1,5 @@
 //! The controller's parameter estimates on their own log service,
-//! `torqueloop/<exp>/log/estimate`.
+//! `torqueloop/<exp>/<run>/log/estimate`.
 //!
 //! A control law that estimates inertial parameters online (`law =
 //! "adaptive"`) publishes one [`EstimateRecord`] per answered state: the
@@ -18,6 +18,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::messages::{MAX_DOF, Peer};
 use super::names::ServiceNames;
+use super::run::Nonce;
 use super::telemetry::records::{BATCH, LogAck, LogRecord};
 
 /// Estimated parameters a record holds: 10 inertial parameters for each of
@@ -93,6 +94,8 @@ pub struct EstimateBatch {
     pub epoch: u64,
     pub count: u32,
     pub reserved: u32,
+    /// The run's [`Nonce`] (see [`super::run`]).
+    pub nonce: [u64; 2],
     pub records: [EstimateRecord; BATCH],
 }
 
@@ -102,6 +105,7 @@ impl Default for EstimateBatch {
             epoch: 0,
             count: 0,
             reserved: 0,
+            nonce: [0; 2],
             records: [EstimateRecord::zeroed(); BATCH],
         }
     }
@@ -140,6 +144,18 @@ impl LogRecord for EstimateRecord {
 
     fn epoch(batch: &EstimateBatch) -> u64 {
         batch.epoch
+    }
+
+    fn set_nonce(batch: &mut EstimateBatch, nonce: Nonce) {
+        batch.nonce = nonce.0;
+    }
+
+    fn nonce(batch: &EstimateBatch) -> Nonce {
+        Nonce(batch.nonce)
+    }
+
+    fn claimed_count(batch: &EstimateBatch) -> usize {
+        batch.count as usize
     }
 
     fn ack_slot(ack: &mut LogAck) -> (&mut u64, &mut u64, &mut u64) {

@@ -28,12 +28,15 @@
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! // One experiment name per run, so two runs never meet in shared memory.
 //! let exp = format!("ipc_doc_{}", std::process::id());
+//! // The plant draws the run's id; a controller names it (or, without
+//! // `.run(id)`, attaches to the one running run of the experiment).
+//! let run = torqueloop::ipc::RunId::random();
 //! // The plant (another process in real life): states 0, 1, 2, the last FINAL,
 //! // each published after the answer to the one before.
 //! let plant = std::thread::spawn({
 //!     let exp = exp.clone();
 //!     move || -> Result<Vec<f64>, torqueloop::ipc::IpcError> {
-//!         let ep = Endpoint::builder(&exp).node_name("plant").create()?;
+//!         let ep = Endpoint::builder(&exp).run(run).node_name("plant").create()?;
 //!         let (states, commands) = ep.plant_ports()?;
 //!         let mut applied = Vec::new();
 //!         for k in 0..3u64 {
@@ -54,7 +57,7 @@
 //! });
 //!
 //! // The controller process: answer every state until the final one.
-//! let ep = Endpoint::builder(&exp).node_name("controller").create()?;
+//! let ep = Endpoint::builder(&exp).run(run).node_name("controller").create()?;
 //! let (states, commands) = ep.controller_ports()?;
 //! loop {
 //!     match states.wait_timeout(WaitStrategy::Event, 5_000_000_000) {
@@ -80,8 +83,10 @@ pub mod messages;
 pub mod monitor;
 pub mod names;
 pub mod ports;
+pub mod run;
 pub mod telemetry;
 pub mod termination;
+pub mod user;
 pub mod waiting;
 
 #[cfg(test)]
@@ -101,6 +106,7 @@ pub use ports::{
     CommandPublisher, CommandSubscriber, Message, Publisher, StatePublisher, StateSubscriber,
     Subscriber,
 };
+pub use run::{Nonce, RunId, RunIdentity};
 pub use telemetry::{
     ControllerRecord, Overflow, PlantRecord, ReportMsg, TelemetryOptions, TelemetryPipe,
     TelemetrySubscriber,

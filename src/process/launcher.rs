@@ -46,8 +46,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::config::ClockMode;
+use crate::ipc::run::NONCE_ENV;
 use crate::ipc::termination::{forget_on_second_signal, kill_on_second_signal};
-use crate::ipc::{install_termination_handler, termination_requested};
+use crate::ipc::{RunIdentity, install_termination_handler, termination_requested};
 
 /// After the plant has gone, how long `run` lets the controller and the
 /// recorder notice it by themselves (the controller exits 4, the recorder
@@ -122,6 +123,10 @@ pub struct Launch {
     pub clock: ClockMode,
     /// The exit code with which a child refuses the configuration.
     pub refusal_exit_code: i32,
+    /// The run's identity: its id goes to every child as `--run-id`, its
+    /// nonce in the environment ([`NONCE_ENV`]: argv is world-readable in
+    /// `/proc`, the environment is not).
+    pub run: Option<RunIdentity>,
 }
 
 impl Launch {
@@ -139,6 +144,10 @@ impl Launch {
             self.experiment.clone().into(),
         ];
         a.extend(overrides.iter().map(OsString::from));
+        if let Some(r) = &self.run {
+            a.push("--run-id".into());
+            a.push(r.id.to_string().into());
+        }
         if let Some(d) = &self.json_dir {
             a.push("--summary-json".into());
             a.push(d.join(format!("{role}.json")).into());
@@ -316,12 +325,21 @@ impl ReadyPipe {
     }
 }
 
-fn spawn(role: Role, args: &[OsString], ready_fd: Option<RawFd>) -> Result<Child, LaunchError> {
+fn spawn(
+    role: Role,
+    args: &[OsString],
+    ready_fd: Option<RawFd>,
+    run: Option<&RunIdentity>,
+) -> Result<Child, LaunchError> {
     let exe = std::env::current_exe().map_err(LaunchError::Exe)?;
     let parent = std::process::id() as libc::pid_t;
     let mut cmd = Command::new(exe);
     // Its own process group: a terminal's SIGINT reaches `run` alone.
     cmd.args(args).stdin(Stdio::null()).process_group(0);
+    // The run's nonce in the environment, never in argv (world-readable).
+    if let Some(r) = run {
+        cmd.env(NONCE_ENV, r.nonce.to_hex());
+    }
     // SAFETY: `child_setup` and fcntl are async-signal-safe; nothing
     // allocates.
     unsafe {
@@ -373,7 +391,7 @@ pub fn launch(
             ready_fd = fd;
             ready = Some(pipe);
         }
-        let spawned = spawn(role, &args, ready_fd);
+        let spawned = spawn(role, &args, ready_fd, launch.run.as_ref());
         if let Some(p) = ready.as_mut() {
             p.write = None;
         }
@@ -480,6 +498,7 @@ mod tests {
             external_controller: None,
             clock: ClockMode::Realtime,
             refusal_exit_code: 2,
+            run: None,
         }
     }
 
@@ -533,6 +552,23 @@ mod tests {
             join(bare.child_args(Role::Controller).unwrap()),
             "controller --config exp.toml --duration 2"
         );
+    }
+
+    #[test]
+    fn every_child_gets_the_run_id_on_its_command_line_but_not_the_nonce() {
+        let run = RunIdentity::random();
+        let l = Launch {
+            run: Some(run),
+            ..plan()
+        };
+        for role in Role::ALL {
+            let a = join(l.child_args(role).unwrap());
+            assert!(a.contains(&format!(" --run-id {} ", run.id)), "{role}: {a}");
+            assert!(
+                !a.contains(&run.nonce.to_hex()),
+                "{role}: the nonce is not in argv"
+            );
+        }
     }
 
     #[test]

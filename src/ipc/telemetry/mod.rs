@@ -13,7 +13,7 @@
 //!                 the RT settings are applied)
 //!                          │  batches of BATCH records
 //!                          ▼
-//!      iceoryx2 publish-subscribe `torqueloop/<exp>/log/{plant,controller}`
+//!      iceoryx2 publish-subscribe `torqueloop/<exp>/<run>/log/{plant,controller}`
 //!                          │
 //!                          ▼
 //!                      recorder process
@@ -30,7 +30,7 @@
 //!   nothing) and gives up on a batch only after
 //!   [`BACKPRESSURE_GIVE_UP`] (a dead or stuck recorder), counting it.
 //! * Reports (histogram snapshots, RT settings, end-of-run summaries) travel
-//!   on `torqueloop/<exp>/log/report` after the loop, from the same thread,
+//!   on `torqueloop/<exp>/<run>/log/report` after the loop, from the same thread,
 //!   after all records.
 //!
 //! Batches are flushed when full or when their oldest record is older than
@@ -58,4 +58,4 @@ pub use records::{
 };
 pub use report::{REPORT_DATA_LEN, REPORT_NAME_LEN, ReportMsg, ReportTooLarge, report_kind};
 pub use service::{ACK_TIMEOUT, MAX_LOG_PUBLISHERS, MAX_LOG_SUBSCRIBERS, SUBSCRIBER_BUFFER};
-pub use subscriber::{LogSubscriber, Received, TelemetrySubscriber};
+pub use subscriber::{ForeignTelemetry, LogSubscriber, Received, TelemetrySubscriber};

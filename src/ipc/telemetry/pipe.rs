@@ -20,6 +20,7 @@ use super::service::*;
 use crate::ipc::endpoint::open_or_create_blackboard;
 use crate::ipc::error::IpcError;
 use crate::ipc::names::{ENTRY, ServiceNames, Svc};
+use crate::ipc::run::{Nonce, RunIdentity};
 use crate::rt::clock::now_ns;
 
 /// A partly filled batch is published once its first record is this old.
@@ -44,6 +45,11 @@ pub enum Overflow {
 #[derive(Debug, Clone)]
 pub struct TelemetryOptions {
     pub experiment: String,
+    /// The run whose log services the pipe publishes on, and whose nonce
+    /// it carries; `None` until whoever attaches knows it
+    /// ([`ControllerLink`](crate::process::loops::ControllerLink) fills it
+    /// in). [`TelemetryPipe::spawn`] needs it.
+    pub run: Option<RunIdentity>,
     /// Ring capacity in records.
     pub ring_capacity: usize,
     pub overflow: Overflow,
@@ -57,6 +63,7 @@ impl TelemetryOptions {
     pub fn new(experiment: &str) -> Self {
         Self {
             experiment: experiment.to_string(),
+            run: None,
             ring_capacity: DEFAULT_RING_CAPACITY,
             overflow: Overflow::Drop,
             wait_for_subscriber: None,
@@ -108,7 +115,13 @@ impl<R: LogRecord> TelemetryPipe<R> {
     /// so the forwarder inherits neither SCHED_FIFO nor the pinning.
     /// Not real-time safe.
     pub fn spawn(opts: &TelemetryOptions) -> Result<Self, IpcError> {
-        let names = ServiceNames::for_experiment(&opts.experiment)?;
+        let run = opts.run.ok_or_else(|| {
+            IpcError::setup(
+                "the telemetry pipe",
+                "TelemetryOptions::run is not set (the run's identity is needed)",
+            )
+        })?;
+        let names = ServiceNames::for_run(&opts.experiment, run.id)?;
         let (producer, consumer) = rtrb::RingBuffer::<R>::new(opts.ring_capacity.max(BATCH));
         let (report_tx, report_rx) = mpsc::channel::<ReportMsg>();
         let (ready_tx, ready_rx) = mpsc::channel::<Result<bool, IpcError>>();
@@ -120,6 +133,7 @@ impl<R: LogRecord> TelemetryPipe<R> {
             .spawn(move || {
                 forward::<R>(
                     names,
+                    run.nonce,
                     consumer,
                     report_rx,
                     ready_tx,
@@ -228,6 +242,7 @@ impl<R: LogRecord> Drop for TelemetryPipe<R> {
 
 fn forward<R: LogRecord>(
     names: ServiceNames,
+    nonce: Nonce,
     mut consumer: rtrb::Consumer<R>,
     reports: mpsc::Receiver<ReportMsg>,
     ready: mpsc::Sender<Result<bool, IpcError>>,
@@ -285,6 +300,7 @@ fn forward<R: LogRecord>(
         ..ForwarderStats::default()
     };
     let mut batch = Box::<R::Batch>::default();
+    R::set_nonce(&mut batch, nonce);
     let mut first_at: Option<Instant> = None;
     let mut last_cleanup = Instant::now();
     loop {
@@ -329,6 +345,7 @@ fn forward<R: LogRecord>(
     // pipe finished, so this ends).
     while let Ok(mut msg) = reports.recv() {
         msg.epoch = epoch;
+        msg.nonce = nonce.0;
         match report_publisher.send_copy(msg) {
             Ok(_) => stats.reports_sent += 1,
             Err(_) => stats.send_errors += 1,
@@ -340,10 +357,10 @@ fn forward<R: LogRecord>(
         let t0 = Instant::now();
         // A recorder that leaves (stopped by a signal) will not acknowledge.
         while t0.elapsed() < ACK_TIMEOUT && service.dynamic_config().number_of_subscribers() > 0 {
-            if ack
-                .0
-                .get()
-                .covers_stream::<R>(epoch, stats.records_sent, stats.reports_sent)
+            let a = *ack.0.get();
+            // Only the acknowledgement of this run's recorder counts.
+            if a.nonce == nonce.0
+                && a.covers_stream::<R>(epoch, stats.records_sent, stats.reports_sent)
             {
                 stats.acknowledged = true;
                 break;
@@ -414,6 +431,7 @@ mod tests {
     fn a_full_ring_drops_and_counts_in_drop_mode() {
         let exp = name("drop");
         let mut opts = TelemetryOptions::new(&exp);
+        opts.run = Some(RunIdentity::random());
         opts.ring_capacity = BATCH;
         let mut pipe = TelemetryPipe::<ControllerRecord>::spawn(&opts).unwrap();
         let mut dropped = 0;

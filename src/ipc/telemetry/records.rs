@@ -9,6 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::ipc::messages::{CommandMsg, MAX_DOF, Peer, StateMsg};
 use crate::ipc::names::ServiceNames;
+use crate::ipc::run::Nonce;
 
 /// Records per published batch.
 pub const BATCH: usize = 64;
@@ -224,6 +225,13 @@ pub trait LogRecord: Copy + Send + Debug + Default + 'static {
     fn set_epoch(batch: &mut Self::Batch, epoch: u64);
     /// The sender's epoch of a received batch.
     fn epoch(batch: &Self::Batch) -> u64;
+    /// Stamp the run's nonce into the batch header.
+    fn set_nonce(batch: &mut Self::Batch, nonce: Nonce);
+    /// The nonce a received batch carries.
+    fn nonce(batch: &Self::Batch) -> Nonce;
+    /// The record count the header claims (may exceed [`BATCH`] in a
+    /// forged batch: [`records`](Self::records) never reads past it).
+    fn claimed_count(batch: &Self::Batch) -> usize;
     /// This stream's (epoch, records, reports) counters in the recorder's
     /// acknowledgement; by default those of [`SOURCE`](Self::SOURCE).
     fn ack_slot(ack: &mut LogAck) -> (&mut u64, &mut u64, &mut u64) {
@@ -243,6 +251,9 @@ macro_rules! batch_type {
             pub epoch: u64,
             pub count: u32,
             pub reserved: u32,
+            /// The run's [`Nonce`]: a batch without its own run's nonce
+            /// is refused by the recorder.
+            pub nonce: [u64; 2],
             pub records: [$rec; BATCH],
         }
 
@@ -252,6 +263,7 @@ macro_rules! batch_type {
                     epoch: 0,
                     count: 0,
                     reserved: 0,
+                    nonce: [0; 2],
                     records: [<$rec>::zeroed(); BATCH],
                 }
             }
@@ -291,6 +303,18 @@ macro_rules! batch_type {
             fn epoch(batch: &$batch) -> u64 {
                 batch.epoch
             }
+
+            fn set_nonce(batch: &mut $batch, nonce: Nonce) {
+                batch.nonce = nonce.0;
+            }
+
+            fn nonce(batch: &$batch) -> Nonce {
+                Nonce(batch.nonce)
+            }
+
+            fn claimed_count(batch: &$batch) -> usize {
+                batch.count as usize
+            }
         }
     };
 }
@@ -311,7 +335,7 @@ batch_type!(
 );
 
 /// What the recorder has taken so far, per source and sender epoch: a
-/// blackboard `torqueloop/<exp>/log/ack` written by the recorder's
+/// blackboard `torqueloop/<exp>/<run>/log/ack` written by the recorder's
 /// [`TelemetrySubscriber`]. A forwarder that is finishing waits for it to
 /// cover everything it sent, because iceoryx2 discards samples a
 /// subscriber has not yet taken when their publisher goes away.
@@ -319,6 +343,9 @@ batch_type!(
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("torqueloop::LogAck")]
 pub struct LogAck {
+    /// The recorder's run [`Nonce`]: a forwarder believes only an
+    /// acknowledgement of its own run.
+    pub nonce: [u64; 2],
     pub plant_epoch: u64,
     pub plant_records: u64,
     pub plant_reports: u64,

@@ -33,6 +33,9 @@ pub mod report_kind {
 pub struct ReportMsg {
     /// Epoch of the sending pipe (set by the forwarder).
     pub epoch: u64,
+    /// The run's [`Nonce`](crate::ipc::Nonce) (set by the forwarder;
+    /// checked by the recorder).
+    pub nonce: [u64; 2],
     /// [`Peer`] as u32.
     pub source: u32,
     /// [`report_kind`].
@@ -47,6 +50,7 @@ impl Default for ReportMsg {
     fn default() -> Self {
         Self {
             epoch: 0,
+            nonce: [0; 2],
             source: 0,
             kind: 0,
             name_len: 0,

@@ -1,10 +1,10 @@
-//! Opening the log services (`torqueloop/<exp>/log/…`) and the nodes of
-//! their ends.
+//! Opening the log services (`torqueloop/<exp>/<run>/log/…`) and the nodes
+//! of their ends.
 
 use core::fmt::Debug;
 use std::time::Duration;
 
-use iceoryx2::node::{Node, NodeBuilder, node_name::NodeName};
+use iceoryx2::node::{Node, node_name::NodeName};
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
@@ -46,8 +46,5 @@ pub(in crate::ipc) fn open_log_service<T: ZeroCopySend + Debug + 'static>(
 pub(in crate::ipc) fn log_node(name: &str) -> Result<Node<Svc>, IpcError> {
     let node_name =
         NodeName::new(name).map_err(|e| IpcError::setup(format!("node name {name:?}"), e))?;
-    NodeBuilder::new()
-        .name(&node_name)
-        .create::<Svc>()
-        .map_err(|e| IpcError::setup("node creation", e))
+    crate::ipc::user::node(&node_name, true, "node creation")
 }

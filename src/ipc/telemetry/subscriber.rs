@@ -15,6 +15,7 @@ use crate::ipc::endpoint::{cleanup_dead_nodes, open_or_create_blackboard};
 use crate::ipc::error::IpcError;
 use crate::ipc::estimate::{EstimateBatch, EstimateRecord};
 use crate::ipc::names::{ENTRY, Key, ServiceNames, Svc};
+use crate::ipc::run::{Nonce, RunIdentity};
 
 /// The acknowledgement entry a recorder writes, with the writer and the
 /// service that keep it valid.
@@ -24,8 +25,27 @@ type AckWriter = (
     iceoryx2::service::port_factory::blackboard::PortFactory<Svc, Key>,
 );
 
+/// What a recorder refused: batches and reports that do not carry its
+/// run's [`Nonce`] (another process publishing on the run's log services)
+/// or that are implausible (a record count beyond [`BATCH`], an unknown
+/// source). They are not recorded and not acknowledged.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ForeignTelemetry {
+    pub batches: u64,
+    pub reports: u64,
+}
+
+impl ForeignTelemetry {
+    /// Batches and reports together.
+    pub fn total(&self) -> u64 {
+        self.batches + self.reports
+    }
+}
+
 /// The recorder's end: subscribers on the three log services.
 pub struct TelemetrySubscriber {
+    nonce: Nonce,
+    foreign: core::cell::Cell<ForeignTelemetry>,
     ack: core::cell::Cell<LogAck>,
     ack_entry: Option<AckWriter>,
     _node: Node<Svc>,
@@ -85,9 +105,17 @@ impl<R: LogRecord> LogSubscriber<R> {
         self.service.dynamic_config().number_of_publishers()
     }
 
-    /// Hand every waiting batch to `f` and count its records in `ack`;
-    /// returns how many batches there were.
-    pub fn drain(&self, ack: &mut LogAck, mut f: impl FnMut(&R::Batch)) -> Result<usize, IpcError> {
+    /// Hand every waiting batch that carries `nonce` and a plausible
+    /// record count to `f` and count its records in `ack`; count the
+    /// others in `foreign`. Returns how many batches there were (both
+    /// kinds).
+    pub fn drain(
+        &self,
+        nonce: Nonce,
+        foreign: &core::cell::Cell<ForeignTelemetry>,
+        ack: &mut LogAck,
+        mut f: impl FnMut(&R::Batch),
+    ) -> Result<usize, IpcError> {
         let mut n = 0;
         while let Some(s) = self
             .sub
@@ -95,19 +123,27 @@ impl<R: LogRecord> LogSubscriber<R> {
             .map_err(|e| IpcError::setup(format!("receiving {} telemetry", R::SOURCE.name()), e))?
         {
             let b = s.payload();
+            n += 1;
+            if R::nonce(b) != nonce || R::claimed_count(b) > BATCH {
+                let mut x = foreign.get();
+                x.batches += 1;
+                foreign.set(x);
+                continue;
+            }
             f(b);
             LogAck::count(R::ack_slot(ack), R::epoch(b), R::records(b).len() as u64, 0);
-            n += 1;
         }
         Ok(n)
     }
 }
 
 impl TelemetrySubscriber {
-    /// Subscribe to the log services of `experiment` (creating them if the
-    /// loops have not yet). Cleans up dead nodes of earlier runs first.
-    pub fn create(experiment: &str, node_name: &str) -> Result<Self, IpcError> {
-        let names = ServiceNames::for_experiment(experiment)?;
+    /// Subscribe to the log services of run `run` of `experiment`
+    /// (creating them if the loops have not yet); only batches and reports
+    /// with the run's nonce are taken. Cleans up dead nodes of earlier
+    /// runs first.
+    pub fn create(experiment: &str, run: &RunIdentity, node_name: &str) -> Result<Self, IpcError> {
+        let names = ServiceNames::for_run(experiment, run.id)?;
         let node = log_node(node_name)?;
         let _ = node.try_cleanup_dead_nodes();
         let plant = LogSubscriber::create(&node, &names)?;
@@ -123,18 +159,24 @@ impl TelemetrySubscriber {
         // live monitor) only reads.
         let estimates = LogSubscriber::create(&node, &names)?;
         let ack_service = open_or_create_blackboard(&node, &names.log_ack, LogAck::default())?;
+        let first_ack = LogAck {
+            nonce: run.nonce.0,
+            ..LogAck::default()
+        };
         let ack_entry = match ack_service.writer_builder().create() {
             Ok(w) => {
                 let e = w
                     .entry::<LogAck>(&ENTRY)
                     .map_err(|e| IpcError::setup(format!("entry of {}", names.log_ack), e))?;
-                e.update_with_copy(LogAck::default());
+                e.update_with_copy(first_ack);
                 Some((e, w, ack_service))
             }
             Err(_) => None,
         };
         Ok(Self {
-            ack: core::cell::Cell::new(LogAck::default()),
+            nonce: run.nonce,
+            foreign: core::cell::Cell::new(ForeignTelemetry::default()),
+            ack: core::cell::Cell::new(first_ack),
             ack_entry,
             _node: node,
             plant,
@@ -151,6 +193,11 @@ impl TelemetrySubscriber {
         cleanup_dead_nodes(&self._node)
     }
 
+    /// What was refused so far (see [`ForeignTelemetry`]).
+    pub fn foreign(&self) -> ForeignTelemetry {
+        self.foreign.get()
+    }
+
     /// Publishers currently attached (plant log, controller log).
     pub fn publishers(&self) -> (usize, usize) {
         (self.plant.publishers(), self.controller.publishers())
@@ -161,19 +208,31 @@ impl TelemetrySubscriber {
     /// The acknowledgement is published after `f` has seen the items.
     pub fn drain(&self, mut f: impl FnMut(Received<'_>)) -> Result<usize, IpcError> {
         let mut ack = self.ack.get();
-        let mut n = self.plant.drain(&mut ack, |b| f(Received::Plant(b)))?;
+        let (nonce, foreign) = (self.nonce, &self.foreign);
+        let mut n = self
+            .plant
+            .drain(nonce, foreign, &mut ack, |b| f(Received::Plant(b)))?;
         n += self
             .controller
-            .drain(&mut ack, |b| f(Received::Controller(b)))?;
+            .drain(nonce, foreign, &mut ack, |b| f(Received::Controller(b)))?;
         while let Some(s) = self
             .reports
             .receive()
             .map_err(|e| IpcError::setup("receiving reports", e))?
         {
             let m = s.payload();
-            f(Received::Report(m));
-            if let Some(src) = m.source() {
-                ack.add(src, m.epoch, 0, 1);
+            // Only this run's loops report; anything else is counted,
+            // never taken (a forged summary must not end the log).
+            match m.source() {
+                Some(src) if Nonce(m.nonce) == nonce => {
+                    f(Received::Report(m));
+                    ack.add(src, m.epoch, 0, 1);
+                }
+                _ => {
+                    let mut x = foreign.get();
+                    x.reports += 1;
+                    foreign.set(x);
+                }
             }
             n += 1;
         }
@@ -192,7 +251,9 @@ impl TelemetrySubscriber {
     /// [`drain`](Self::drain)); returns how many there were.
     pub fn drain_estimates(&self, f: impl FnMut(&EstimateBatch)) -> Result<usize, IpcError> {
         let mut ack = self.ack.get();
-        let n = self.estimates.drain(&mut ack, f)?;
+        let n = self
+            .estimates
+            .drain(self.nonce, &self.foreign, &mut ack, f)?;
         if n > 0 {
             self.ack.set(ack);
             if let Some((e, _, _)) = &self.ack_entry {
@@ -219,11 +280,12 @@ mod tests {
     #[test]
     fn every_record_and_report_reaches_a_draining_recorder_and_is_acknowledged() {
         let exp = name("finish");
+        let run = RunIdentity::random();
         let (tx, rx) = mpsc::channel();
         let e2 = exp.clone();
         // The recorder's side, draining in its own thread (ports are !Send).
         let recorder = std::thread::spawn(move || {
-            let sub = TelemetrySubscriber::create(&e2, "recorder").unwrap();
+            let sub = TelemetrySubscriber::create(&e2, &run, "recorder").unwrap();
             tx.send(()).unwrap();
             let (mut seqs, mut reports) = (Vec::new(), 0);
             let t0 = Instant::now();
@@ -247,6 +309,7 @@ mod tests {
         });
         rx.recv().unwrap();
         let mut opts = TelemetryOptions::new(&exp);
+        opts.run = Some(run);
         opts.wait_for_subscriber = Some(Duration::from_secs(5));
         let mut pipe = TelemetryPipe::<PlantRecord>::spawn(&opts).unwrap();
         for k in 0..150u64 {

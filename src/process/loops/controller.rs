@@ -30,9 +30,15 @@ impl ControllerLoop {
         let core = ControllerCore::of(exp)?;
         let link = ControllerLink::new(LinkSetup::of(exp, opts))?;
         let estimates = match core.parameter_estimate() {
-            Some(_) => Some(crate::process::estimates::EstimateSource::new(telemetry(
-                exp, opts,
-            )?)),
+            Some(_) => {
+                let opts = LoopOptions {
+                    run: Some(link.run()),
+                    ..opts.clone()
+                };
+                Some(crate::process::estimates::EstimateSource::new(telemetry(
+                    exp, &opts,
+                )?))
+            }
             None => None,
         };
         Ok(Self {

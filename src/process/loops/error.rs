@@ -88,6 +88,11 @@ impl ProcessError {
 
     /// The two sides run different configurations (exit code 2).
     pub fn is_config_mismatch(&self) -> bool {
+        if let ProcessError::Ipc(e) = self
+            && e.is_bad_input()
+        {
+            return true;
+        }
         matches!(
             self,
             ProcessError::HandshakeMismatch { .. }

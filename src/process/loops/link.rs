@@ -8,8 +8,8 @@ use super::policy::*;
 use crate::config::{ClockMode, Experiment};
 use crate::ipc::telemetry::{ControllerRecord, ForwarderStats, TelemetryOptions, TelemetryPipe};
 use crate::ipc::{
-    CommandMsg, CommandPublisher, Endpoint, Handshake, PROTOCOL_VERSION, Peer, PeerMonitor,
-    StateMsg, StateSubscriber, WaitOutcome,
+    CommandMsg, CommandPublisher, Endpoint, Handshake, IpcError, PROTOCOL_VERSION, Peer,
+    PeerMonitor, RunId, RunIdentity, StateMsg, StateSubscriber, WaitOutcome,
 };
 use crate::process::core::handshake_of;
 use crate::rt::hist::{LatencyHistogram, LatencyStats};
@@ -48,6 +48,9 @@ pub enum Expect {
 pub struct LinkSetup {
     /// The experiment (its services) to attach to.
     pub experiment: String,
+    /// Its run; `None`: *the* run of the experiment, waited for up to
+    /// `attach_timeout_ns` ([`crate::ipc::run::join_run`]).
+    pub run: Option<RunId>,
     /// The iceoryx2 node name (`"controller"` for the built-in one).
     pub node_name: String,
     pub expect: Expect,
@@ -69,6 +72,7 @@ impl LinkSetup {
     pub fn of(exp: &Experiment, opts: &LoopOptions) -> Self {
         Self {
             experiment: exp.name.clone(),
+            run: opts.run.map(|r| r.id),
             node_name: "controller".into(),
             expect: Expect::Experiment {
                 handshake: handshake_of(exp),
@@ -140,6 +144,7 @@ pub struct ControllerLink {
     failure: Option<ProcessError>,
     /// The last command sent (the stop request repeats it with STOP).
     last_cmd: CommandMsg,
+    run: RunIdentity,
     _endpoint: Endpoint,
 }
 
@@ -153,20 +158,39 @@ impl ControllerLink {
     /// the monitor of the plant, the telemetry pipe. Helper threads start
     /// here: apply the real-time settings after this. Not real-time safe.
     pub fn new(setup: LinkSetup) -> Result<Self, ProcessError> {
+        // The run: handed down with its nonce (`run`), or found by id or
+        // by experiment name ([`crate::ipc::run::join_run`]).
+        let handed_down = setup.telemetry.as_ref().and_then(|t| t.run);
+        let run = match handed_down {
+            Some(r) if setup.run.is_none_or(|id| id == r.id) => r,
+            _ => crate::ipc::run::join_run(
+                &setup.experiment,
+                setup.run,
+                std::time::Duration::from_nanos(setup.attach_timeout_ns),
+            )
+            .map_err(|e| match e {
+                IpcError::NoRun { experiment } => ProcessError::NoPlant { experiment },
+                e => e.into(),
+            })?,
+        };
         let endpoint = Endpoint::builder(&setup.experiment)
+            .run(run.id)
             .node_name(&setup.node_name)
             .events(true)
             .create()?;
         let (states, commands) = endpoint.controller_ports()?;
         let period_ns = setup.period_ns.unwrap_or(1_000_000);
         let monitor = PeerMonitor::spawn(
-            &setup.experiment,
+            endpoint.names(),
             Peer::Plant,
             monitor_interval_of(period_ns),
             Some(endpoint.stop_token()),
         )?;
         let pipe = match &setup.telemetry {
-            Some(t) => Some(TelemetryPipe::spawn(t)?),
+            Some(t) => Some(TelemetryPipe::spawn(&TelemetryOptions {
+                run: Some(run),
+                ..t.clone()
+            })?),
             None => None,
         };
         let expected = match &setup.expect {
@@ -196,8 +220,14 @@ impl ControllerLink {
                 protocol_version: PROTOCOL_VERSION,
                 ..CommandMsg::zeroed()
             },
+            run,
             _endpoint: endpoint,
         })
+    }
+
+    /// The run attached to (its id and nonce).
+    pub fn run(&self) -> RunIdentity {
+        self.run
     }
 
     /// How this controller waits for states.

@@ -9,8 +9,8 @@ use super::policy::*;
 use crate::config::{ClockMode, Experiment};
 use crate::ipc::telemetry::{ForwarderStats, PlantRecord};
 use crate::ipc::{
-    CommandMsg, CommandSubscriber, Endpoint, Peer, PeerMonitor, Refusal, StatePublisher,
-    WaitOutcome,
+    CommandMsg, CommandSubscriber, Endpoint, Peer, PeerMonitor, Refusal, RunIdentity,
+    StatePublisher, WaitOutcome,
 };
 use crate::process::core::{PlantCore, PlantSetup, Summary};
 use crate::rt::hist::LatencyStats;
@@ -103,6 +103,9 @@ pub struct PlantLoop {
     attach_timeout_ns: u64,
     /// A lockstep plant: a refused controller ends the run.
     lockstep: bool,
+    run: RunIdentity,
+    /// The run file (PID and nonce, for processes that join by hand).
+    _run_file: crate::ipc::run::RunFile,
     _endpoint: Endpoint,
 }
 
@@ -112,19 +115,27 @@ impl PlantLoop {
     /// so apply the real-time settings after this (they inherit neither
     /// SCHED_FIFO nor the pinning). Not real-time safe.
     pub fn new(exp: &Experiment, opts: &LoopOptions) -> Result<Self, ProcessError> {
+        let run = opts.run.unwrap_or_else(RunIdentity::random);
+        // The run file first: whoever sees the run's services can read it.
+        let run_file = crate::ipc::run::RunFile::create(&exp.name, &run)?;
         let endpoint = Endpoint::builder(&exp.name)
+            .run(run.id)
             .node_name("plant")
             .events(true)
             .create()?;
         let (states, commands) = endpoint.plant_ports()?;
         let core = PlantCore::new(&PlantSetup::of(exp), 0.0);
         let monitor = PeerMonitor::spawn(
-            &exp.name,
+            endpoint.names(),
             Peer::Controller,
             plant_monitor_interval(exp),
             None,
         )?;
-        let ins = PlantInstruments::new(Some(telemetry::<PlantRecord>(exp, opts)?));
+        let opts = LoopOptions {
+            run: Some(run),
+            ..opts.clone()
+        };
+        let ins = PlantInstruments::new(Some(telemetry::<PlantRecord>(exp, &opts)?));
         let deaths = monitor.deaths();
         Ok(Self {
             core,
@@ -149,8 +160,15 @@ impl PlantLoop {
                 .attach_timeout
                 .map_or(STARTUP_TIMEOUT_NS, |d| d.as_nanos() as u64),
             lockstep: exp.clock == ClockMode::Lockstep,
+            run,
+            _run_file: run_file,
             _endpoint: endpoint,
         })
+    }
+
+    /// The run this plant is the clock master of.
+    pub fn run(&self) -> RunIdentity {
+        self.run
     }
 
     /// `cmd` unless the plant refuses it ([`Refusal`]), which is counted.

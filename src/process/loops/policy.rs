@@ -33,6 +33,10 @@ pub struct LoopOptions {
     /// How long the plant waits for a controller to attach (default
     /// [`STARTUP_TIMEOUT_NS`]).
     pub attach_timeout: Option<Duration>,
+    /// The run (`run --run-id` and the nonce it hands down). `None`: the
+    /// plant draws a fresh one; a controller attaches to *the* run of the
+    /// experiment ([`crate::ipc::run::join_run`]).
+    pub run: Option<crate::ipc::RunIdentity>,
 }
 
 /// Test hook: make the controller answer states `after .. after + count`
@@ -64,6 +68,7 @@ pub enum Flow {
 /// The telemetry settings of a loop of `exp`.
 pub(super) fn telemetry_options(exp: &Experiment, opts: &LoopOptions) -> TelemetryOptions {
     let mut t = TelemetryOptions::new(&exp.name);
+    t.run = opts.run;
     t.wait_for_subscriber = opts.wait_for_recorder;
     // Lockstep has no deadline: wait for the recorder rather than drop.
     t.overflow = match exp.clock {

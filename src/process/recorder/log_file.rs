@@ -495,6 +495,33 @@ impl Recorder {
     }
 
     /// Write the recorder's own metadata and the summary; close the file.
+    /// Log what was refused since the last call (`foreign_telemetry`),
+    /// if anything was: `now` is the subscriber's running count.
+    pub fn foreign_telemetry(
+        &mut self,
+        now: crate::ipc::telemetry::ForeignTelemetry,
+    ) -> Result<(), RecordError> {
+        let before = self.stats.foreign;
+        if now == before {
+            return Ok(());
+        }
+        self.stats.foreign = now;
+        self.event(
+            self.last_tick,
+            "recorder",
+            EventKind::ForeignTelemetry,
+            format!(
+                "refused {} batches and {} reports on this run's log services \
+                 ({} and {} in all): not this run's nonce, or implausible — another process \
+                 publishes there",
+                now.batches - before.batches,
+                now.reports - before.reports,
+                now.batches,
+                now.reports
+            ),
+        )
+    }
+
     pub fn finish(mut self) -> Result<RecorderStats, RecordError> {
         self.stats.plant = self.plant_seq.stats;
         self.stats.controller = self.controller_seq.stats;

@@ -48,7 +48,20 @@ pub struct RecorderOptions {
     pub live: Option<std::net::SocketAddr>,
     /// Join an experiment that is already running (from its next tick).
     pub attach: bool,
+    /// The run to record (`--run-id`); `None`: *the* run of the
+    /// experiment, waited for up to [`JOIN_WAIT`]. Its nonce comes from
+    /// the environment (`run`) or the plant's run file
+    /// ([`crate::ipc::run::join_run`]).
+    pub run: Option<crate::ipc::RunId>,
 }
+
+/// How long a recorder started without `--run-id` waits for the run of its
+/// experiment to appear.
+pub const JOIN_WAIT: Duration = Duration::from_secs(30);
+
+/// At most one `foreign_telemetry` event per this interval (a flood of
+/// forged batches must not flood the log).
+const FOREIGN_EVENT_EVERY: Duration = Duration::from_millis(500);
 
 /// [`run_recorder`] with a live view and/or joining a running experiment;
 /// `ready` is called once the subscribers (and the live view) exist.
@@ -58,7 +71,8 @@ pub fn run_recorder_with(
     opts: &RecorderOptions,
     ready: impl FnOnce(),
 ) -> Result<RecorderStats, RecordError> {
-    let sub = TelemetrySubscriber::create(&exp.name, "recorder")?;
+    let run = crate::ipc::run::join_run(&exp.name, opts.run, JOIN_WAIT)?;
+    let sub = TelemetrySubscriber::create(&exp.name, &run, "recorder")?;
     crate::ipc::install_termination_handler()
         .map_err(|e| IpcError::setup("installing the SIGINT/SIGTERM handler", e))?;
     let mut rec = Recorder::create(exp, out)?;
@@ -93,6 +107,7 @@ pub fn run_recorder_with(
     let mut final_at: Option<Instant> = None;
     let mut stop_by: Option<Instant> = None;
     let mut error: Option<RecordError> = None;
+    let mut last_foreign = Instant::now();
     loop {
         let n = sub.drain(|item| {
             if error.is_some() {
@@ -130,6 +145,10 @@ pub fn run_recorder_with(
         })?;
         if let Some(e) = error {
             return Err(e);
+        }
+        if last_foreign.elapsed() >= FOREIGN_EVENT_EVERY {
+            rec.foreign_telemetry(sub.foreign())?;
+            last_foreign = Instant::now();
         }
         rec.tick()?;
         let (plant_pubs, controller_pubs) = sub.publishers();
@@ -176,6 +195,7 @@ pub fn run_recorder_with(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    rec.foreign_telemetry(sub.foreign())?;
     // The counts so far go into the log's metadata, the final ones to the
     // caller.
     rec.stats.live = view.as_ref().map(crate::process::live::LiveView::stats);

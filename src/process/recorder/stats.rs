@@ -50,6 +50,9 @@ pub struct RecorderStats {
     /// Commands whose state never reached the recorder: no
     /// `/controller/tracking_error` for them (`log::tracking`).
     pub tracking_unmatched: u64,
+    /// Batches and reports refused: not this run's nonce, or implausible
+    /// (`foreign_telemetry` events; docs/SECURITY.md).
+    pub foreign: crate::ipc::telemetry::ForeignTelemetry,
 }
 
 impl RecorderStats {
