@@ -479,6 +479,33 @@ impl Refusal {
     }
 }
 
+/// What an incoming command is to a plant at state `seq` with `plant_dof`
+/// joints: the one check of incoming commands. The plant's command port
+/// ([`CommandSubscriber`](super::CommandSubscriber)) and its safety
+/// supervisor both decide with it, so they cannot disagree. A refused
+/// command is inert: none of its fields, flags included (STOP), is obeyed.
+/// Real-time safe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandCheck {
+    /// Passes the handshake and answers state `seq`.
+    Fresh,
+    /// Passes the handshake and answers another state.
+    Stale,
+    /// Fails the handshake ([`Refusal`]).
+    Refused(Refusal),
+}
+
+impl CommandCheck {
+    #[inline]
+    pub fn of(cmd: &CommandMsg, seq: u64, plant_dof: u32) -> Self {
+        match Refusal::of(cmd, plant_dof) {
+            Some(r) => Self::Refused(r),
+            None if cmd.answers_seq == seq => Self::Fresh,
+            None => Self::Stale,
+        }
+    }
+}
+
 impl core::fmt::Display for Refusal {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         if self.controller_version != self.plant_version {

@@ -64,8 +64,8 @@ mod tests;
 pub use endpoint::{CleanupReport, Endpoint, EndpointBuilder};
 pub use error::{IpcError, SetupCause};
 pub use messages::{
-    CommandMsg, DofError, Handshake, MAX_DOF, PROTOCOL_VERSION, Peer, Refusal, StateMsg,
-    command_flags, copy_into, copy_out, experiment_hash, state_flags,
+    CommandCheck, CommandMsg, DofError, Handshake, MAX_DOF, PROTOCOL_VERSION, Peer, Refusal,
+    StateMsg, command_flags, copy_into, copy_out, experiment_hash, state_flags,
 };
 pub use monitor::PeerMonitor;
 pub use names::{ServiceNames, Svc, existing_services, validate_experiment_name};

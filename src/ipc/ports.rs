@@ -50,7 +50,7 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::writer::{EntryHandleMut, Writer};
 
 use super::error::IpcError;
-use super::messages::{CommandMsg, StateMsg, command_flags};
+use super::messages::{CommandCheck, CommandMsg, Refusal, StateMsg, command_flags};
 use super::names::{COMMAND_SLOTS, EVENT_DATA, Key, ServiceNames, Svc};
 use super::termination::StopToken;
 use super::waiting::{WaitOutcome, wait_for};
@@ -300,6 +300,9 @@ struct SubscriberStats {
     peer_gone: Cell<u64>,
     /// A command with [`command_flags::STOP`] was seen.
     stop: Cell<bool>,
+    /// Commands refused ([`CommandCheck::Refused`]), and the last refusal.
+    refused: Cell<u64>,
+    last_refusal: Cell<Option<Refusal>>,
 }
 
 #[inline]
@@ -518,23 +521,46 @@ impl<M: Message> Subscriber<M> {
 }
 
 impl Subscriber<CommandMsg> {
-    /// The newest command if it is new and answers state `seq`. A new
-    /// command answering any other state is stale: it is consumed and
-    /// counted by [`ignored`](Self::ignored). Real-time safe.
+    /// The newest command if it is new and answers state `seq` of a plant
+    /// with `plant_dof` joints ([`CommandCheck`]). A new command that fails
+    /// the handshake is inert: it is consumed and counted by
+    /// [`refused`](Self::refused), and none of its fields is obeyed — not
+    /// even [`command_flags::STOP`]. A new command answering any other state
+    /// is stale: it is consumed and counted by [`ignored`](Self::ignored).
+    /// Real-time safe.
     #[inline]
-    pub fn try_receive_answer(&self, seq: u64) -> Option<CommandMsg> {
-        self.scan(|m| {
-            if m.flags & command_flags::STOP != 0 {
+    pub fn try_receive_answer(&self, seq: u64, plant_dof: u32) -> Option<CommandMsg> {
+        self.scan(|m| match CommandCheck::of(&m, seq, plant_dof) {
+            CommandCheck::Refused(r) => {
+                bump(&self.stats.refused, 1);
+                self.stats.last_refusal.set(Some(r));
+                None
+            }
+            _ if m.flags & command_flags::STOP != 0 => {
                 self.stats.stop.set(true);
                 None
-            } else if m.answers_seq == seq {
+            }
+            CommandCheck::Fresh => {
                 bump(&self.stats.received, 1);
                 Some(m)
-            } else {
+            }
+            CommandCheck::Stale => {
                 bump(&self.stats.ignored, 1);
                 None
             }
         })
+    }
+
+    /// New commands refused by
+    /// [`try_receive_answer`](Self::try_receive_answer) (another protocol
+    /// version or DOF).
+    pub fn refused(&self) -> u64 {
+        self.stats.refused.get()
+    }
+
+    /// The last refusal, if any.
+    pub fn last_refusal(&self) -> Option<Refusal> {
+        self.stats.last_refusal.get()
     }
 
     /// A controller asked to end the run (a command with
@@ -558,12 +584,13 @@ impl Subscriber<CommandMsg> {
     pub fn wait_for_answer(
         &self,
         seq: u64,
+        plant_dof: u32,
         strategy: WaitStrategy,
         expected_ns: u64,
         deadline_ns: u64,
     ) -> WaitOutcome<CommandMsg> {
         self.wait_until(strategy, expected_ns, deadline_ns, || {
-            self.try_receive_answer(seq)
+            self.try_receive_answer(seq, plant_dof)
         })
     }
 
@@ -573,10 +600,17 @@ impl Subscriber<CommandMsg> {
     pub fn wait_for_answer_timeout(
         &self,
         seq: u64,
+        plant_dof: u32,
         strategy: WaitStrategy,
         timeout_ns: u64,
     ) -> WaitOutcome<CommandMsg> {
         let now = now_ns();
-        self.wait_for_answer(seq, strategy, now, now.saturating_add(timeout_ns))
+        self.wait_for_answer(
+            seq,
+            plant_dof,
+            strategy,
+            now,
+            now.saturating_add(timeout_ns),
+        )
     }
 }

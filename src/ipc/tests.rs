@@ -98,7 +98,7 @@ fn round_trip(tag: &str, strategy: WaitStrategy) {
             s.set_flags(state_flags::FINAL);
         }
         let t_pub = states.publish_now(&s).unwrap();
-        match commands.wait_for_answer(k, strategy, t_pub + 50_000, t_pub + 2 * S) {
+        match commands.wait_for_answer(k, 2, strategy, t_pub + 50_000, t_pub + 2 * S) {
             WaitOutcome::Received(c) => {
                 assert_eq!(c.answers_seq, k);
                 assert_eq!(c.tau(), &[2.0 * k as f64, 1.0]);
@@ -143,7 +143,7 @@ fn every_strategy_times_out_without_publisher() {
         assert!(now_ns() >= t0 + 3 * MS);
         assert!(
             commands
-                .wait_for_answer_timeout(0, strategy, 2 * MS)
+                .wait_for_answer_timeout(0, 2, strategy, 2 * MS)
                 .is_timeout()
         );
     }
@@ -204,6 +204,50 @@ fn try_latest_keeps_newest_and_counts_skipped() {
     assert_eq!(publisher.published(), 6);
 }
 
+/// Issue 23 item 4: a command that fails the handshake is inert. Protocol
+/// version 7, 99 DOF and STOP: refused and counted, and its STOP is not
+/// obeyed; a good STOP afterwards is.
+#[test]
+fn a_refused_command_is_inert_flags_included() {
+    let ep = endpoint(&experiment("inert"), "both");
+    let publisher = ep.command_publisher().unwrap();
+    let subscriber = ep.command_subscriber().unwrap();
+    let mut rogue = CommandMsg::with_dof(1).unwrap();
+    rogue.protocol_version = 7;
+    rogue.dof = 99;
+    rogue.answers_seq = 4;
+    rogue.flags = command_flags::STOP;
+    rogue.tau[0] = 1e9;
+    publisher.publish(&rogue).unwrap();
+    assert!(subscriber.try_receive_answer(4, 2).is_none());
+    assert!(!subscriber.stop_requested(), "a refused STOP was obeyed");
+    assert_eq!(subscriber.refused(), 1);
+    assert_eq!(
+        subscriber.last_refusal(),
+        Some(Refusal {
+            controller_version: 7,
+            controller_dof: 99,
+            plant_version: PROTOCOL_VERSION,
+            plant_dof: 2,
+        })
+    );
+    assert_eq!((subscriber.received(), subscriber.ignored()), (0, 0));
+    // The right version with another DOF is refused too, STOP and all.
+    rogue.protocol_version = PROTOCOL_VERSION;
+    rogue.answers_seq = 5;
+    publisher.publish(&rogue).unwrap();
+    assert!(subscriber.try_receive_answer(5, 2).is_none());
+    assert!(!subscriber.stop_requested());
+    assert_eq!(subscriber.refused(), 2);
+    // A STOP that passes the handshake is a stop request.
+    rogue.dof = 2;
+    rogue.answers_seq = 6;
+    publisher.publish(&rogue).unwrap();
+    assert!(subscriber.try_receive_answer(6, 2).is_none());
+    assert!(subscriber.stop_requested());
+    assert_eq!(subscriber.refused(), 2);
+}
+
 #[test]
 fn stale_answers_are_ignored() {
     let ep = endpoint(&experiment("stale"), "both");
@@ -211,22 +255,23 @@ fn stale_answers_are_ignored() {
     let subscriber = ep.command_subscriber().unwrap();
     let answer = |seq: u64| {
         let mut c = CommandMsg::with_dof(1).unwrap();
+        c.protocol_version = PROTOCOL_VERSION;
         c.answers_seq = seq;
         c.tau[0] = seq as f64;
         c
     };
     publisher.publish(&answer(1)).unwrap();
-    assert!(subscriber.try_receive_answer(2).is_none());
+    assert!(subscriber.try_receive_answer(2, 1).is_none());
     assert_eq!(subscriber.ignored(), 1);
     // Consumed: asking for 1 now finds nothing new.
-    assert!(subscriber.try_receive_answer(1).is_none());
+    assert!(subscriber.try_receive_answer(1, 1).is_none());
     publisher.publish(&answer(2)).unwrap();
     assert_eq!(
-        subscriber.try_receive_answer(2).map(|c| c.tau[0]),
+        subscriber.try_receive_answer(2, 1).map(|c| c.tau[0]),
         Some(2.0)
     );
-    assert!(subscriber.try_receive_answer(2).is_none());
-    let out = subscriber.wait_for_answer_timeout(3, WaitStrategy::Spin, MS);
+    assert!(subscriber.try_receive_answer(2, 1).is_none());
+    let out = subscriber.wait_for_answer_timeout(3, 1, WaitStrategy::Spin, MS);
     assert!(out.is_timeout());
 }
 
@@ -266,7 +311,7 @@ fn late_subscriber_gets_latest_state_but_no_old_command() {
     assert_eq!(late_states.try_latest().map(|s| s.seq), Some(7));
     assert_eq!(late_states.last_skipped(), 0);
     // A command published before subscribing belongs to the past.
-    assert!(late_commands.try_receive_answer(7).is_none());
+    assert!(late_commands.try_receive_answer(7, 2).is_none());
     assert_eq!(late_commands.peek().map(|c| c.answers_seq), Some(7));
 }
 
@@ -390,10 +435,11 @@ fn commands_are_read_from_whichever_entry_the_controller_holds() {
         let ctrl = endpoint(&exp, "controller");
         let p = ctrl.command_publisher().unwrap();
         let mut c = CommandMsg::with_dof(1).unwrap();
+        c.protocol_version = PROTOCOL_VERSION;
         c.answers_seq = round;
         p.publish(&c).unwrap();
         assert_eq!(
-            commands.try_receive_answer(round).map(|c| c.answers_seq),
+            commands.try_receive_answer(round, 1).map(|c| c.answers_seq),
             Some(round)
         );
         assert_eq!(commands.active_entry(), 0);

@@ -327,7 +327,7 @@ fn ping_side(
                 return Err(PingPongError::PongFailed);
             }
             states.publish_now(&state).map_err(publish_err)?;
-            match commands.wait_for_answer_timeout(state.seq, *strategy, 20_000_000) {
+            match commands.wait_for_answer_timeout(state.seq, state.dof, *strategy, 20_000_000) {
                 WaitOutcome::Received(_) => break,
                 WaitOutcome::Terminated => {
                     interrupted = true;
@@ -346,7 +346,13 @@ fn ping_side(
             let _ = clock.wait_next();
             state.seq += 1;
             let t_pub = states.publish_now(&state).map_err(publish_err)?;
-            match commands.wait_for_answer(state.seq, *strategy, t_pub, t_pub + ANSWER_TIMEOUT_NS) {
+            match commands.wait_for_answer(
+                state.seq,
+                state.dof,
+                *strategy,
+                t_pub,
+                t_pub + ANSWER_TIMEOUT_NS,
+            ) {
                 WaitOutcome::Received(_) => {
                     phase.rtt.record(now_ns() - t_pub);
                     lost_in_a_row = 0;

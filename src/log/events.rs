@@ -33,6 +33,11 @@ pub enum EventKind {
     /// `command_rejected`: a command held a NaN or a torque beyond twice the
     /// effort limit (once per safe-mode episode).
     CommandRejected,
+    /// `command_refused`: a command failed the handshake (another protocol
+    /// version or DOF) and nothing of it was obeyed (once per run of
+    /// consecutive ticks with refusals; the plant's summary counts them
+    /// all).
+    CommandRefused,
     /// `reattach`: a new controller process attached.
     Reattach,
     /// `incomplete`: the recording ended without the final state.
@@ -45,7 +50,7 @@ pub enum EventKind {
 
 impl EventKind {
     /// Every kind, in the order of the list above.
-    pub const ALL: [EventKind; 11] = [
+    pub const ALL: [EventKind; 12] = [
         EventKind::Start,
         EventKind::End,
         EventKind::Drop,
@@ -53,6 +58,7 @@ impl EventKind {
         EventKind::SafeModeExit,
         EventKind::ControllerDead,
         EventKind::CommandRejected,
+        EventKind::CommandRefused,
         EventKind::Reattach,
         EventKind::Incomplete,
         EventKind::BadReport,
@@ -69,6 +75,7 @@ impl EventKind {
             EventKind::SafeModeExit => "safe_mode_exit",
             EventKind::ControllerDead => "controller_dead",
             EventKind::CommandRejected => "command_rejected",
+            EventKind::CommandRefused => "command_refused",
             EventKind::Reattach => "reattach",
             EventKind::Incomplete => "incomplete",
             EventKind::BadReport => "bad_report",
@@ -107,6 +114,7 @@ mod tests {
                 "safe_mode_exit",
                 "controller_dead",
                 "command_rejected",
+                "command_refused",
                 "reattach",
                 "incomplete",
                 "bad_report",

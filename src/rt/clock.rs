@@ -121,7 +121,7 @@ impl PeriodicClock {
     /// # Panics
     /// If `period_ns == 0`.
     pub fn new(period_ns: u64) -> Self {
-        Self::starting_at(now_ns() + period_ns, period_ns)
+        Self::starting_at(now_ns().saturating_add(period_ns), period_ns)
     }
 
     /// A clock whose tick 0 is at the absolute time `t0_ns`.
@@ -158,10 +158,12 @@ impl PeriodicClock {
         self.overruns
     }
 
-    /// Absolute deadline of tick `k`: `t0 + k·T`.
+    /// Absolute deadline of tick `k`: `t0 + k·T` (saturating at
+    /// `u64::MAX`, the end of time: a clock that runs that long never
+    /// releases another tick rather than wrapping to the past).
     #[inline]
     pub fn deadline(&self, k: u64) -> u64 {
-        self.t0 + k * self.period_ns
+        self.t0.saturating_add(k.saturating_mul(self.period_ns))
     }
 
     /// Sleep until the next tick's deadline and release it.
@@ -187,7 +189,7 @@ impl PeriodicClock {
             k,
             scheduled_ns,
             woke_ns,
-            lateness_ns: woke_ns - scheduled_ns,
+            lateness_ns: woke_ns.saturating_sub(scheduled_ns),
             overrun,
         }
     }
@@ -200,11 +202,26 @@ impl PeriodicClock {
         if now < self.deadline(self.k) {
             return 0;
         }
-        let next_k = (now - self.t0) / self.period_ns + 1;
-        let skipped = next_k - self.k;
+        let next_k = ((now - self.t0) / self.period_ns).saturating_add(1);
+        let skipped = next_k.saturating_sub(self.k);
         self.k = next_k;
         skipped
     }
+}
+
+/// The first time on the grid `base_ns + k·period_ns` (k ≥ 0) after
+/// `now_ns`: the catch-up after a gap, by division (one step whatever the
+/// gap, not one per period — a 1 ns period from a peer over an hour's gap
+/// would otherwise loop 3.6·10¹² times on the real-time thread). Saturates
+/// at `u64::MAX`; a period of 0 counts as 1 ns. Real-time safe.
+#[inline]
+pub fn next_on_grid(base_ns: u64, period_ns: u64, now_ns: u64) -> u64 {
+    if base_ns > now_ns {
+        return base_ns;
+    }
+    let p = period_ns.max(1);
+    let k = ((now_ns - base_ns) / p).saturating_add(1);
+    base_ns.saturating_add(k.saturating_mul(p))
 }
 
 /// CPU time (user + system) this process has used so far [s]
@@ -266,6 +283,34 @@ mod tests {
             last = w.scheduled_ns;
         }
         assert_eq!(clock.next_k(), 10);
+    }
+
+    #[test]
+    fn next_on_grid_catches_up_by_division_and_saturates() {
+        // ahead of now: unchanged
+        assert_eq!(next_on_grid(100, 10, 50), 100);
+        // on and past the grid: the next point strictly after now
+        assert_eq!(next_on_grid(100, 10, 100), 110);
+        assert_eq!(next_on_grid(100, 10, 135), 140);
+        // a 1 ns period over the whole range: one division, no loop
+        assert_eq!(next_on_grid(0, 1, u64::MAX - 1), u64::MAX);
+        assert_eq!(next_on_grid(0, 1, u64::MAX), u64::MAX);
+        // period 0 counts as 1; huge periods saturate
+        assert_eq!(next_on_grid(5, 0, 7), 8);
+        assert_eq!(next_on_grid(5, u64::MAX, 10), u64::MAX);
+        assert_eq!(next_on_grid(u64::MAX, u64::MAX, u64::MAX), u64::MAX);
+    }
+
+    #[test]
+    fn deadlines_saturate_at_the_end_of_time() {
+        let mut c = PeriodicClock::starting_at(u64::MAX - 10, u64::MAX / 2);
+        assert_eq!(c.deadline(0), u64::MAX - 10);
+        assert_eq!(c.deadline(3), u64::MAX);
+        assert_eq!(c.deadline(u64::MAX), u64::MAX);
+        // far in the future: nothing to skip
+        assert_eq!(c.resync(), 0);
+        let mut past = PeriodicClock::starting_at(0, 1);
+        assert!(past.resync() > 1_000);
     }
 
     #[test]

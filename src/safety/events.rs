@@ -15,6 +15,10 @@ pub const REJECTED_NON_FINITE: u32 = 1 << 3;
 pub const REJECTED_OUT_OF_RANGE: u32 = 1 << 4;
 /// A joint moved faster than its velocity limit.
 pub const VELOCITY_LIMIT: u32 = 1 << 5;
+/// A command that failed the handshake (another protocol version or DOF)
+/// arrived since the last tick and was refused: nothing of it was obeyed
+/// (set by the plant loop, which reads the commands).
+pub const REFUSED_COMMAND: u32 = 1 << 6;
 /// Shift of the safe-mode reason code.
 pub const REASON_SHIFT: u32 = 8;
 /// Mask of the safe-mode reason code (after shifting).
@@ -59,6 +63,8 @@ pub struct TickEvents {
     pub rejected: Option<Rejection>,
     /// [`VELOCITY_LIMIT`]
     pub velocity_limit: bool,
+    /// [`REFUSED_COMMAND`]
+    pub refused: bool,
     /// The [`SafeReason`](super::SafeReason) code of the current safe-mode
     /// episode (0 outside safe mode; see [`reason`](Self::reason)).
     pub reason_code: u32,
@@ -80,9 +86,15 @@ pub fn decode(events: u32) -> TickEvents {
         controller_dead: events & CONTROLLER_DEAD != 0,
         rejected,
         velocity_limit: events & VELOCITY_LIMIT != 0,
+        refused: events & REFUSED_COMMAND != 0,
         reason_code: reason_code(events),
     }
 }
+
+/// What a [`REFUSED_COMMAND`] event means, for people.
+pub const REFUSED_COMMAND_DETAIL: &str = "a command failed the handshake (another protocol \
+     version or DOF): refused, none of its fields (torque, sequence number, flags, STOP \
+     included) obeyed";
 
 /// What a [`CONTROLLER_DEAD`] event means, for people.
 pub const CONTROLLER_DEAD_DETAIL: &str = "iceoryx2 dead-node detection: the controller's process \
@@ -134,9 +146,11 @@ mod tests {
                 controller_dead: false,
                 rejected: None,
                 velocity_limit: false,
+                refused: false,
                 reason_code: 0,
             }
         );
+        assert!(decode(REFUSED_COMMAND).refused);
         assert_eq!(none.reason(), None);
         let ev = decode(
             SAFE_ENTER

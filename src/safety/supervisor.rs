@@ -29,7 +29,7 @@ use nalgebra::DVector;
 
 use super::events;
 use super::{OUT_OF_RANGE_FACTOR, Reaction, Resume, SafeModeReasons, SafeReason, Safety};
-use crate::ipc::CommandMsg;
+use crate::ipc::{CommandCheck, CommandMsg};
 use crate::model::Model;
 use crate::sim::Plant;
 
@@ -55,7 +55,8 @@ pub enum CommandVerdict {
     /// limits.
     Good,
     /// No command answering the current state (none, an older one, or one
-    /// of another DOF).
+    /// that fails the handshake: another DOF or protocol version, see
+    /// [`CommandCheck`]).
     Missed,
     /// Fresh, with a NaN or infinite torque: rejected.
     NonFinite,
@@ -175,8 +176,11 @@ impl Supervisor {
     /// plant's current motion mean for safety. Pure: changes nothing.
     pub fn classify(&self, command: Option<&CommandMsg>, seq: u64, plant: &Plant) -> Verdict {
         let n = self.torque_bound.len();
+        // Fresh, stale or refused: the one check of incoming commands,
+        // the same the plant's command port makes (a refused command, which
+        // the port already drops, is missed here too).
         let command = match command {
-            Some(c) if c.answers_seq == seq && c.dof as usize == n => {
+            Some(c) if CommandCheck::of(c, seq, n as u32) == CommandCheck::Fresh => {
                 let tau = &c.tau[..n];
                 if tau.iter().any(|v| !v.is_finite()) {
                     CommandVerdict::NonFinite
@@ -367,6 +371,7 @@ mod tests {
     /// A command answering state `seq` with torques `tau`.
     fn cmd(seq: u64, tau: [f64; 2]) -> CommandMsg {
         let mut c = CommandMsg::zeroed();
+        c.protocol_version = crate::ipc::PROTOCOL_VERSION;
         c.answers_seq = seq;
         c.dof = 2;
         c.tau[..2].copy_from_slice(&tau);
@@ -409,6 +414,11 @@ mod tests {
         let mut three = cmd(7, [1.0, -1.0]);
         three.dof = 3;
         assert_eq!(of(Some(&three)), CommandVerdict::Missed);
+        // another protocol version: refused, so missed (not rejected, not
+        // applied), whatever it holds
+        let mut old = cmd(7, [f64::NAN, 1e9]);
+        old.protocol_version = 7;
+        assert_eq!(of(Some(&old)), CommandVerdict::Missed);
         // a stale NaN is a miss, not a rejection
         assert_eq!(of(Some(&cmd(6, [f64::NAN, 0.0]))), CommandVerdict::Missed);
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {

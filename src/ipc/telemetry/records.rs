@@ -367,8 +367,10 @@ impl LogAck {
             *r = 0;
             *p = 0;
         }
-        *r += records;
-        *p += reports;
+        // Epochs and counts come from shared memory (batches, reports):
+        // saturate rather than wrap or panic.
+        *r = r.saturating_add(records);
+        *p = p.saturating_add(reports);
     }
 
     /// True if the counts of `source`'s `epoch` reach `records`/`reports`.

@@ -4,7 +4,7 @@ use thiserror::Error;
 
 use super::policy::{LOCKSTEP_ANSWER_TIMEOUT_NS, STARTUP_TIMEOUT_NS};
 use crate::config::BuildError;
-use crate::ipc::{Handshake, IpcError, Refusal};
+use crate::ipc::{Handshake, IpcError};
 use crate::rt::RtError;
 
 /// Failures of a loop process.
@@ -56,11 +56,6 @@ pub enum ProcessError {
         plant: u32,
         controller: u32,
     },
-    #[error(
-        "the plant refused the controller's command at tick {tick}: {}; a lockstep plant cannot go on without a controller it accepts",
-        refusal
-    )]
-    ControllerRefused { tick: u64, refusal: Refusal },
     #[error("{}", mismatch_message(experiment, file, plant, expected, *declared_mismatch))]
     HandshakeMismatch {
         experiment: String,
@@ -93,7 +88,6 @@ impl ProcessError {
             ProcessError::HandshakeMismatch { .. }
                 | ProcessError::ProtocolMismatch { .. }
                 | ProcessError::DofMismatch { .. }
-                | ProcessError::ControllerRefused { .. }
         )
     }
 }

@@ -12,6 +12,7 @@ use crate::ipc::{
     StateMsg, StateSubscriber, WaitOutcome,
 };
 use crate::process::core::handshake_of;
+use crate::rt::clock::next_on_grid;
 use crate::rt::hist::{LatencyHistogram, LatencyStats};
 use crate::rt::{RtReport, WaitStrategy, now_ns};
 
@@ -143,8 +144,21 @@ pub struct ControllerLink {
     _endpoint: Endpoint,
 }
 
+/// How long a silent plant is waited for: [`PLANT_SILENCE_PERIODS`]
+/// periods, at least [`PLANT_SILENCE_MIN_NS`]. The period comes from the
+/// plant's first state (shared memory): saturating, so an absurd period
+/// means "wait until the attach/termination checks end it", never a panic
+/// or a wrapped (short) timeout.
 fn silence_of(period_ns: u64) -> u64 {
-    (period_ns * PLANT_SILENCE_PERIODS).max(PLANT_SILENCE_MIN_NS)
+    period_ns
+        .saturating_mul(PLANT_SILENCE_PERIODS)
+        .max(PLANT_SILENCE_MIN_NS)
+}
+
+/// How long ago `since_ns` was, in ms (0 if it lies in the future:
+/// `last_rx` may come from a client's `t_state_received_ns`).
+fn ms_since(since_ns: u64) -> u64 {
+    now_ns().saturating_sub(since_ns) / 1_000_000
 }
 
 impl ControllerLink {
@@ -256,10 +270,9 @@ impl ControllerLink {
             .wait(self.strategy, self.next_expected, slice_end.min(give_up))
         {
             WaitOutcome::Timeout if now_ns() < give_up => {
-                let now = now_ns();
-                while self.next_expected <= now {
-                    self.next_expected += self.period_ns;
-                }
+                // Catch up by division: the period may be 1 ns (from the
+                // plant's state) and the gap long.
+                self.next_expected = next_on_grid(self.next_expected, self.period_ns, now_ns());
                 Ok(Next::Idle)
             }
             WaitOutcome::Received(s) => Ok(self.check(s)),
@@ -270,7 +283,7 @@ impl ControllerLink {
                     },
                     Some(l) => ProcessError::PlantLost {
                         last_seq: l,
-                        silent_ms: (now_ns() - self.last_rx) / 1_000_000,
+                        silent_ms: ms_since(self.last_rx),
                     },
                 });
                 Ok(Next::Stop)
@@ -284,7 +297,7 @@ impl ControllerLink {
             }
             WaitOutcome::Terminated => {
                 // The monitor stopped the wait: the plant died or left.
-                let silent_ms = (now_ns() - self.last_rx) / 1_000_000;
+                let silent_ms = ms_since(self.last_rx);
                 let last_seq = self.last_seq;
                 self.failure = Some(if self.monitor.deaths() > 0 {
                     ProcessError::PlantDied {
@@ -390,7 +403,9 @@ impl ControllerLink {
         self.ticks += 1;
         self.last_seq = Some(state.seq);
         self.last_rx = cmd.t_state_received_ns;
-        self.next_expected = state.t_pub_ns + self.period_ns;
+        // `t_pub_ns` comes from shared memory: saturate (a state from the
+        // end of time only makes the next wait end at the silence limit).
+        self.next_expected = state.t_pub_ns.saturating_add(self.period_ns);
         Ok(if state.is_final() {
             Flow::Stop
         } else {
@@ -434,5 +449,24 @@ impl ControllerLink {
             histograms,
             telemetry,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 23 item 8: the period of the plant's first state (shared
+    /// memory) at its extremes neither overflows the silence timeout (a
+    /// debug panic before) nor goes below the minimum.
+    #[test]
+    fn the_silence_timeout_saturates_on_extreme_periods() {
+        assert_eq!(silence_of(u64::MAX), u64::MAX);
+        assert_eq!(silence_of(u64::MAX / 2), u64::MAX);
+        assert_eq!(silence_of(0), PLANT_SILENCE_MIN_NS);
+        assert_eq!(silence_of(1), PLANT_SILENCE_MIN_NS);
+        assert_eq!(silence_of(10_000_000), 10_000_000 * PLANT_SILENCE_PERIODS);
+        // a receive time in the future is 0 ms ago, not a wrap
+        assert_eq!(ms_since(u64::MAX), 0);
     }
 }

@@ -15,6 +15,7 @@ use crate::ipc::{
 use crate::process::core::{PlantCore, PlantSetup, Summary};
 use crate::rt::hist::LatencyStats;
 use crate::rt::{self, RtReport, WaitStrategy, now_ns};
+use crate::safety::events as plant_events;
 
 /// What a loop process did, for its summary.
 #[derive(Debug)]
@@ -96,9 +97,9 @@ pub struct PlantLoop {
     lost: Option<ProcessError>,
     /// The plant's DOF (what a command must answer for).
     dof: u32,
-    /// Commands refused so far, and the last refusal.
-    refused: u64,
-    last_refusal: Option<Refusal>,
+    /// Refusals the port had counted at the last tick (a new one is a
+    /// [`plant_events::REFUSED_COMMAND`] event of the tick).
+    refused_seen: u64,
     /// How long [`handshake`](Self::handshake) waits for a controller.
     attach_timeout_ns: u64,
     _endpoint: Endpoint,
@@ -141,8 +142,7 @@ impl PlantLoop {
             interrupted: false,
             lost: None,
             dof: exp.plant_model.dof() as u32,
-            refused: 0,
-            last_refusal: None,
+            refused_seen: 0,
             attach_timeout_ns: opts
                 .attach_timeout
                 .map_or(STARTUP_TIMEOUT_NS, |d| d.as_nanos() as u64),
@@ -150,39 +150,37 @@ impl PlantLoop {
         })
     }
 
-    /// `cmd` unless the plant refuses it ([`Refusal`]), which is counted.
-    /// Real-time safe.
-    #[inline]
-    fn accept(&mut self, cmd: Option<CommandMsg>) -> Option<CommandMsg> {
-        let c = cmd?;
-        match Refusal::of(&c, self.dof) {
-            None => Some(c),
-            Some(r) => {
-                self.refused += 1;
-                self.last_refusal = Some(r);
-                None
-            }
-        }
+    /// Commands refused so far (the command port decides, with
+    /// [`CommandCheck`](crate::ipc::CommandCheck): a refused command is
+    /// inert, its STOP flag included).
+    pub fn refused(&self) -> u64 {
+        self.commands.refused()
     }
 
-    /// Commands refused so far.
-    pub fn refused(&self) -> u64 {
-        self.refused
+    /// [`plant_events::REFUSED_COMMAND`] if the port refused a command since
+    /// the last call. Real-time safe.
+    #[inline]
+    fn refusal_event(&mut self) -> u32 {
+        let n = self.commands.refused();
+        let new = n != self.refused_seen;
+        self.refused_seen = n;
+        if new {
+            plant_events::REFUSED_COMMAND
+        } else {
+            0
+        }
     }
 
     /// One round of the start-up handshake: publishes state 0 and waits up
     /// to `wait_ns` for a command answering it.
     pub fn offer(&mut self, wait_ns: u64) -> Result<Offer, ProcessError> {
         let t_pub0 = self.states.publish_now(self.core.state())?;
+        let refused = self.commands.refused();
         Ok(
             match self
                 .commands
-                .wait_for_answer_timeout(0, WaitStrategy::Event, wait_ns)
+                .wait_for_answer_timeout(0, self.dof, WaitStrategy::Event, wait_ns)
             {
-                WaitOutcome::Received(c) if let Some(r) = Refusal::of(&c, self.dof) => {
-                    self.accept(Some(c));
-                    Offer::Refused(r)
-                }
                 WaitOutcome::Received(c) => {
                     self.pending = Some(c);
                     self.started = true;
@@ -197,6 +195,12 @@ impl PlantLoop {
                 }
                 WaitOutcome::Terminated => Offer::Stopped,
                 WaitOutcome::Timeout if self.commands.stop_requested() => Offer::Stopped,
+                WaitOutcome::Timeout
+                    if self.commands.refused() != refused
+                        && let Some(r) = self.commands.last_refusal() =>
+                {
+                    Offer::Refused(r)
+                }
                 WaitOutcome::Timeout => Offer::Waiting,
             },
         )
@@ -251,17 +255,21 @@ impl PlantLoop {
                 let cmd = match self.pending.take() {
                     Some(c) => Some(c),
                     None => {
-                        let mut c = self.commands.try_receive_answer(seq);
+                        let mut c = self.commands.try_receive_answer(seq, self.dof);
                         if c.is_none()
                             && let Some(until) =
                                 late_answer_deadline(self.prev_pub, self.answer_window_ns, now_ns())
-                            && let WaitOutcome::Received(m) =
-                                self.commands
-                                    .wait_for_answer(seq, WaitStrategy::Spin, until, until)
+                            && let WaitOutcome::Received(m) = self.commands.wait_for_answer(
+                                seq,
+                                self.dof,
+                                WaitStrategy::Spin,
+                                until,
+                                until,
+                            )
                         {
                             c = Some(m);
                         }
-                        self.accept(c)
+                        c
                     }
                 };
                 let d = self.monitor.deaths();
@@ -275,18 +283,9 @@ impl PlantLoop {
                 let waited = now_ns();
                 let answer = match self.pending.take() {
                     Some(c) => Some(c),
-                    None => {
-                        let c = self.wait_for_answer(seq);
-                        let accepted = self.accept(c);
-                        if c.is_some()
-                            && accepted.is_none()
-                            && let Some(refusal) = self.last_refusal
-                        {
-                            self.lost =
-                                Some(ProcessError::ControllerRefused { tick: seq, refusal });
-                        }
-                        accepted
-                    }
+                    // Refused commands are inert: the wait goes on for
+                    // an answer the plant accepts.
+                    None => self.wait_for_answer(seq),
                 };
                 let Some(cmd) = answer else {
                     self.interrupted = self.lost.is_none();
@@ -299,6 +298,7 @@ impl PlantLoop {
                 (Some(cmd), waited, now_ns(), false)
             }
         };
+        let refused_event = self.refusal_event();
         self.core.tick(cmd.as_ref());
         self.done += 1;
         // The run's last tick; realtime also stops on our own SIGINT/SIGTERM
@@ -321,7 +321,7 @@ impl PlantLoop {
             applied,
             answered_pub_ns: self.prev_pub,
             realtime,
-            events: self.core.last_events(),
+            events: self.core.last_events() | refused_event,
             contact: self.core.contact_record(),
             tau_ext: self.core.tau_ext_record(),
         });
@@ -334,10 +334,12 @@ impl PlantLoop {
     fn wait_for_answer(&mut self, seq: u64) -> Option<CommandMsg> {
         let waited = now_ns();
         loop {
-            match self
-                .commands
-                .wait_for_answer_timeout(seq, WaitStrategy::Event, LOCKSTEP_SLICE_NS)
-            {
+            match self.commands.wait_for_answer_timeout(
+                seq,
+                self.dof,
+                WaitStrategy::Event,
+                LOCKSTEP_SLICE_NS,
+            ) {
                 WaitOutcome::Received(c) => return Some(c),
                 WaitOutcome::Timeout if self.commands.stop_requested() => return None,
                 WaitOutcome::Timeout if self.monitor.deaths() != self.deaths => {
@@ -372,15 +374,15 @@ impl PlantLoop {
     pub fn finish(self, rt: Option<RtReport>, overruns: u64) -> Result<PlantOutcome, ProcessError> {
         let Self {
             core,
+            commands,
             monitor,
             mut ins,
             started,
             interrupted,
             lost,
-            refused,
-            last_refusal,
             ..
         } = self;
+        let (refused, last_refusal) = (commands.refused(), commands.last_refusal());
         if started {
             // Give the controller a moment to read the final state before
             // the services go away with this process.

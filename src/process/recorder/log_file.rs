@@ -45,6 +45,9 @@ pub struct Recorder {
     /// command was logged in it.
     safe_since: Option<u64>,
     rejection_logged: bool,
+    /// The last plant tick had a refused command (a `command_refused`
+    /// event is written once per run of such ticks).
+    refused_last: bool,
     reaction: &'static str,
     watchdog_ticks: u32,
     /// The experiment's law (for messages).
@@ -166,6 +169,7 @@ impl Recorder {
             period_ns: exp.period_ns,
             safe_since: None,
             rejection_logged: false,
+            refused_last: false,
             reaction: match exp.safety.reaction {
                 crate::safety::Reaction::Damp => "damp",
                 crate::safety::Reaction::Hold => "hold",
@@ -279,6 +283,18 @@ impl Recorder {
                 plant_events::CONTROLLER_DEAD_DETAIL.into(),
             )?;
         }
+        if ev.refused {
+            self.stats.refused_command_ticks += 1;
+            if !self.refused_last {
+                self.event(
+                    seq,
+                    "plant",
+                    EventKind::CommandRefused,
+                    plant_events::REFUSED_COMMAND_DETAIL.into(),
+                )?;
+            }
+        }
+        self.refused_last = ev.refused;
         let rejected = ev.rejected.is_some();
         self.stats.rejected_commands += rejected as u64;
         if safe && !was_safe {
@@ -303,9 +319,12 @@ impl Recorder {
                 EventKind::SafeModeExit,
                 format!(
                     "control resumed at tick {seq}{}",
+                    // `seq` and `t` come from shared memory: a new plant
+                    // epoch may restart below `t`; say 0 ticks rather
+                    // than underflow.
                     since.map_or(String::new(), |t| format!(
                         " after {} ticks in safe mode (since tick {t})",
-                        seq - t
+                        seq.saturating_sub(t)
                     ))
                 ),
             )?;
@@ -317,7 +336,12 @@ impl Recorder {
                 seq,
                 "plant",
                 EventKind::CommandRejected,
-                format!("the command answering state {} held {what}", seq - 1),
+                // seq ≥ 1 for a tick that had a command; saturate on a
+                // record from shared memory that says otherwise.
+                format!(
+                    "the command answering state {} held {what}",
+                    seq.saturating_sub(1)
+                ),
             )?;
         }
         Ok(())

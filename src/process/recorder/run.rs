@@ -249,7 +249,7 @@ pub fn record_lockstep_in_process(
                 round_trip_ns: if missed {
                     NO_COMMAND
                 } else {
-                    cmd.t_sent_ns - state.t_pub_ns
+                    cmd.t_sent_ns.saturating_sub(state.t_pub_ns)
                 },
                 answered_seq: if missed { NO_COMMAND } else { cmd.answers_seq },
                 missed: missed as u32,

@@ -35,10 +35,14 @@ impl SeqCheck {
             self.stats.out_of_order += 1;
             return None;
         }
+        // `seq` comes from shared memory: a record claiming u64::MAX is
+        // taken (its gap counted, saturating), and the stream then treats
+        // everything after it as old (out of order) rather than wrapping
+        // to 0 and panicking in debug builds.
         let gap = seq - self.next;
-        self.stats.dropped += gap;
-        self.stats.records += 1;
-        self.next = seq + 1;
+        self.stats.dropped = self.stats.dropped.saturating_add(gap);
+        self.stats.records = self.stats.records.saturating_add(1);
+        self.next = seq.saturating_add(1);
         Some(gap)
     }
 }
@@ -66,6 +70,22 @@ mod tests {
                 restarts: 0,
             }
         );
+    }
+
+    /// Issue 23 item 8: sequence numbers from shared memory at their
+    /// extremes: no overflow (a debug panic before), saturated counts.
+    #[test]
+    fn extreme_sequence_numbers_saturate() {
+        let mut c = SeqCheck::default();
+        assert_eq!(c.check(1, u64::MAX), Some(u64::MAX));
+        // after the last possible number everything is old
+        assert_eq!(c.check(1, u64::MAX), None);
+        assert_eq!(c.check(1, 0), None);
+        // a second huge gap in a new epoch: the drop count saturates
+        assert_eq!(c.check(2, u64::MAX), Some(u64::MAX));
+        assert_eq!(c.stats.dropped, u64::MAX);
+        assert_eq!(c.stats.records, 2);
+        assert_eq!(c.stats.out_of_order, 2);
     }
 
     #[test]

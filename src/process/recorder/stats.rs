@@ -32,6 +32,9 @@ pub struct RecorderStats {
     /// Commands the plant rejected (NaN/∞ or out of range), from the
     /// plant's event bits.
     pub rejected_commands: u64,
+    /// Ticks in which the plant refused a command that failed the
+    /// handshake (another protocol version or DOF), from its event bits.
+    pub refused_command_ticks: u64,
     /// The plant's final state was recorded.
     pub complete: bool,
     /// The recording ended on SIGINT/SIGTERM.
