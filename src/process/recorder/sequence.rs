@@ -9,6 +9,9 @@ use super::stats::StreamStats;
 pub(super) struct SeqCheck {
     pub(super) epoch: Option<u64>,
     next: u64,
+    /// The sender's stream reached sequence number `u64::MAX`: nothing
+    /// after it in this epoch is new.
+    exhausted: bool,
     pub(super) stats: StreamStats,
     /// The first sender's numbering starts where we joined (attach).
     pub(super) joined_mid_run: bool,
@@ -30,19 +33,23 @@ impl SeqCheck {
                 0
             };
             self.epoch = Some(epoch);
+            self.exhausted = false;
         }
-        if seq < self.next {
+        if self.exhausted || seq < self.next {
             self.stats.out_of_order += 1;
             return None;
         }
         // `seq` comes from shared memory: a record claiming u64::MAX is
         // taken (its gap counted, saturating), and the stream then treats
-        // everything after it as old (out of order) rather than wrapping
-        // to 0 and panicking in debug builds.
+        // everything after it in this epoch as old (out of order) rather
+        // than wrapping to 0 (a panic in debug builds).
         let gap = seq - self.next;
         self.stats.dropped = self.stats.dropped.saturating_add(gap);
         self.stats.records = self.stats.records.saturating_add(1);
-        self.next = seq.saturating_add(1);
+        match seq.checked_add(1) {
+            Some(n) => self.next = n,
+            None => self.exhausted = true,
+        }
         Some(gap)
     }
 }
