@@ -9,6 +9,9 @@ use super::stats::StreamStats;
 pub(super) struct SeqCheck {
     pub(super) epoch: Option<u64>,
     next: u64,
+    /// The sender's stream reached sequence number `u64::MAX`: nothing
+    /// after it in this epoch is new.
+    exhausted: bool,
     pub(super) stats: StreamStats,
     /// The first sender's numbering starts where we joined (attach).
     pub(super) joined_mid_run: bool,
@@ -30,15 +33,23 @@ impl SeqCheck {
                 0
             };
             self.epoch = Some(epoch);
+            self.exhausted = false;
         }
-        if seq < self.next {
+        if self.exhausted || seq < self.next {
             self.stats.out_of_order += 1;
             return None;
         }
+        // `seq` comes from shared memory: a record claiming u64::MAX is
+        // taken (its gap counted, saturating), and the stream then treats
+        // everything after it in this epoch as old (out of order) rather
+        // than wrapping to 0 (a panic in debug builds).
         let gap = seq - self.next;
-        self.stats.dropped += gap;
-        self.stats.records += 1;
-        self.next = seq + 1;
+        self.stats.dropped = self.stats.dropped.saturating_add(gap);
+        self.stats.records = self.stats.records.saturating_add(1);
+        match seq.checked_add(1) {
+            Some(n) => self.next = n,
+            None => self.exhausted = true,
+        }
         Some(gap)
     }
 }
@@ -66,6 +77,22 @@ mod tests {
                 restarts: 0,
             }
         );
+    }
+
+    /// Issue 23 item 8: sequence numbers from shared memory at their
+    /// extremes: no overflow (a debug panic before), saturated counts.
+    #[test]
+    fn extreme_sequence_numbers_saturate() {
+        let mut c = SeqCheck::default();
+        assert_eq!(c.check(1, u64::MAX), Some(u64::MAX));
+        // after the last possible number everything is old
+        assert_eq!(c.check(1, u64::MAX), None);
+        assert_eq!(c.check(1, 0), None);
+        // a second huge gap in a new epoch: the drop count saturates
+        assert_eq!(c.check(2, u64::MAX), Some(u64::MAX));
+        assert_eq!(c.stats.dropped, u64::MAX);
+        assert_eq!(c.stats.records, 2);
+        assert_eq!(c.stats.out_of_order, 2);
     }
 
     #[test]
