@@ -1012,7 +1012,7 @@ fn a_plant_of_another_experiment_file_is_refused_naming_both_sides() {
 }
 
 #[test]
-fn a_refused_configuration_makes_run_exit_2() {
+fn a_run_beside_a_plant_of_the_same_name_is_neither_refused_nor_disturbed() {
     let _g = serial();
     let dir = tempdir("hs_run");
     let (cfg, _) =
@@ -1021,6 +1021,11 @@ fn a_refused_configuration_makes_run_exit_2() {
     let other = variant(&cfg, "other", "rate_hz = 1000.0", "rate_hz = 250.0");
     let mut plant = spawn(&["plant", "--config", other.to_str().unwrap()], &dir);
     std::thread::sleep(Duration::from_millis(300));
+    // Before run identities, this run's plant could not start (the other
+    // held the state writer) and its controller refused the other plant
+    // (exit 2). Now the run has its own services and runs beside it; the
+    // controller that attaches by name alone and refuses the other is
+    // a_plant_of_another_experiment_file_is_refused_naming_both_sides.
     let out = Command::new(EXE)
         .args([
             "run",
@@ -1032,13 +1037,14 @@ fn a_refused_configuration_makes_run_exit_2() {
         .current_dir(&dir)
         .output()
         .unwrap();
+    let still_running = plant.try_wait().unwrap().is_none();
     signal(plant.id(), libc::SIGTERM);
     let _ = plant.wait();
     let all = text(&out);
-    // Our own plant cannot even start (the other one holds the state
-    // writer); our controller refuses the other one.
-    assert_eq!(code(&out.status), 2, "{all}");
-    assert!(all.contains("refused the configuration"), "{all}");
+    assert_eq!(code(&out.status), 0, "{all}");
+    assert!(!all.contains("refused the configuration"), "{all}");
+    assert!(all.contains("plant: 500 ticks"), "{all}");
+    assert!(still_running, "the other plant ended during the run");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -414,7 +414,8 @@ fn a_live_view_off_loopback_warns_what_it_exposes() {
     let dir = common::scratch_dir("id-live");
     let (cfg, _) = common::experiment_copy(&dir, "planar2r_pd_gravity.toml", "live", "");
     let run = |addr: &str| {
-        let mut c = run_cmd(&cfg, "0.2", &dir.join("live.mcap"));
+        let log = dir.join(format!("live-{}.mcap", addr.replace(['.', ':'], "_")));
+        let mut c = run_cmd(&cfg, "0.2", &log);
         c.args(["--live", addr]);
         let o = c.output().unwrap();
         assert_eq!(o.status.code(), Some(0), "{}", text(&o));

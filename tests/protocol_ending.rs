@@ -106,7 +106,10 @@ fn a_refused_lockstep_controller_ends_the_run_at_once_with_exit_2() {
     );
     // A controller of another protocol version that does not check the
     // plant's: it answers state 0 with its own version.
+    // The run this test's plant is the clock master of (waited for).
+    let joined = torqueloop::ipc::run::join_run(&name, None, Duration::from_secs(20)).unwrap();
     let ep = Endpoint::builder(&name)
+        .run(joined.id)
         .node_name("old_client")
         .events(true)
         .create()
@@ -199,7 +202,10 @@ fn stop_before_the_start_ends_the_plant_without_a_final_state() {
     let dir = scratch_dir("proto-stop-start");
     let (cfg, name) = experiment_copy(&dir, CONFIG, "stopstart", "");
     let p = plant(&cfg, &dir, "realtime", "10");
+    // The run this test's plant is the clock master of (waited for).
+    let joined = torqueloop::ipc::run::join_run(&name, None, Duration::from_secs(20)).unwrap();
     let ep = Endpoint::builder(&name)
+        .run(joined.id)
         .node_name("stopper")
         .events(true)
         .create()

@@ -49,9 +49,9 @@ def test_the_own_experiment_passes():
 def test_another_protocol_version_is_refused_naming_both_sides():
     with pytest.raises(Refused, match=(
         f'refusing the plant of experiment "{EXP}": it speaks torqueloop protocol '
-        f"version 3, this client version {PROTOCOL_VERSION}"
+        f"version {PROTOCOL_VERSION + 1}, this client version {PROTOCOL_VERSION}"
     )):
-        check(plant(protocol_version=3))
+        check(plant(protocol_version=PROTOCOL_VERSION + 1))
     # Also mid-run, and by a client of another version.
     with pytest.raises(Refused, match="this client version 1"):
         check(plant(), before=plant(), protocol_version=1)

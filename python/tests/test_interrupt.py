@@ -11,6 +11,7 @@ import ctypes
 import os
 import signal
 import threading
+from pathlib import Path
 
 import iceoryx2 as iox
 import pytest
@@ -23,6 +24,7 @@ from torqueloop_client import (
     StateSlot,
     experiment_hash,
 )
+from torqueloop_client.client import ipc_config, ipc_root
 from torqueloop_client.messages import COMMAND_SLOTS
 
 PERIOD_NS = 10_000_000  # the client gives a silent plant 200 periods: 2 s
@@ -36,12 +38,21 @@ class StandInPlant:
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
         self.node = (
             iox.NodeBuilder.new()
+            .config(ipc_config())
             .signal_handling_mode(iox.SignalHandlingMode.Disabled)
             .create(iox.ServiceType.Ipc)
         )
+        # A run of its own (§2: torqueloop/<exp>/<run>/…) and its run file
+        # (PID and nonce), as a plant writes them, so the client finds it.
+        self.run = f"{os.getpid() & 0xFFFFFFFF:08x}{id(self) & 0xFFFFFFFF:08x}"
+        self.run_file = Path(ipc_root()) / "runs" / f"{name}.{self.run}"
+        self.run_file.parent.mkdir(mode=0o700, exist_ok=True)
+        self.run_file.write_text(f"pid {os.getpid()}\nnonce {'5a' * 16}\n")
 
         def svc(suffix):
-            return self.node.service_builder(iox.ServiceName.new(f"torqueloop/{name}/{suffix}"))
+            return self.node.service_builder(
+                iox.ServiceName.new(f"torqueloop/{name}/{self.run}/{suffix}")
+            )
 
         def event(suffix):
             return (
@@ -86,7 +97,9 @@ class StandInPlant:
 
 @pytest.fixture
 def plant(request):
-    return StandInPlant(f"py{os.getpid()}_{request.node.name[:30]}")
+    p = StandInPlant(f"py{os.getpid()}_{request.node.name[:30]}")
+    yield p
+    p.run_file.unlink(missing_ok=True)
 
 
 def attach(plant) -> Client:

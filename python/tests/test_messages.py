@@ -110,8 +110,9 @@ def test_the_flag_bits_are_the_documented_ones():
 def test_the_log_record_the_client_packs_by_hand_matches_its_structure():
     r = m.ControllerRecord
     assert ctypes.sizeof(r) == client_mod._RECORD_SIZE == 624
-    assert ctypes.sizeof(m.ControllerBatch) == 16 + 624 * m.LOG_BATCH
-    assert m.ControllerBatch.records.offset == client_mod._BATCH_HEADER == 16
+    # epoch, count, reserved, the run's nonce (2 × u64), then the records
+    assert ctypes.sizeof(m.ControllerBatch) == 32 + 624 * m.LOG_BATCH
+    assert m.ControllerBatch.records.offset == client_mod._BATCH_HEADER == 32
     assert r.cmd.offset == client_mod._RECORD_CMD
     assert r.cmd.size == client_mod._COMMAND_MSG_SIZE == ctypes.sizeof(m.CommandMsg)
     tail = client_mod._RECORD_CMD + client_mod._COMMAND_MSG_SIZE

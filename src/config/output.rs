@@ -162,7 +162,7 @@ pub fn check_new_log(path: &Path, force: bool) -> Result<(), String> {
             "the log {shown} exists and is a directory: expected the path of an .mcap file"
         )),
         Ok(m) if !force => Err(format!(
-            "the log {shown} exists{}: it is never overwritten; give --force to replace it,              or another --out",
+            "the log {shown} exists{}: it is never overwritten; give --force to replace it, or another --out",
             if m.file_type().is_symlink() {
                 " (a symlink, which is never followed)"
             } else {
