@@ -9,7 +9,7 @@
 //! iceoryx2 transport, [`safety`] watchdog and safe mode, [`log`] the MCAP
 //! log, [`config`] experiment files, [`process`] plant, controller, recorder
 //! and launcher, [`client`] your own controller for a plant, [`analysis`]
-//! and [`jitter`] offline tooling, [`cli`] the commands.
+//! and [`jitter`] offline tooling, [`sweep`] studies of many runs, [`cli`] the commands.
 
 pub mod analysis;
 pub mod client;
